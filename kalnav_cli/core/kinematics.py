@@ -1,0 +1,118 @@
+"""System model of the 8-state body-frame filter: f, F, exact-arc propagation (seed 6.3; SPEC 3).
+
+Principal motion assumption: the vehicle translates only along body y (speed ``v``) and rotates
+only about body z (rate ``wz``); both are constant over a step.
+"""
+
+import math
+
+import numpy as np
+
+from kalnav_cli.core.angles import wrap_scalar
+from kalnav_cli.core.rotation import euler_from_rotation, rotation_nav_body, rotation_z
+from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
+
+#: Below this turn angle (rad) over a step, the arc uses its Taylor series (SPEC 3.4).
+SMALL_TURN_RAD = 1e-6
+
+
+def state_derivative(x: np.ndarray) -> np.ndarray:
+    """Continuous dynamics ``xdot = f(x)`` (SPEC 3.2).
+
+    Parameters
+    ----------
+    x : numpy.ndarray, shape (8,)
+        State ``[x, y, z, v, pitch, roll, yaw, wz]``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (8,)
+    """
+    cth, sth, tth = math.cos(x[PITCH]), math.sin(x[PITCH]), math.tan(x[PITCH])
+    cph, sph = math.cos(x[ROLL]), math.sin(x[ROLL])
+    cps, sps = math.cos(x[YAW]), math.sin(x[YAW])
+    v, wz = x[V], x[WZ]
+    xdot = np.zeros(N_STATES)
+    # r' = v * R_b2n e_y = v [-sps cth, cps cth, sth]
+    xdot[X] = -v * sps * cth
+    xdot[Y] = v * cps * cth
+    xdot[Z] = v * sth
+    # [theta', phi', psi'] = Omega [0, 0, wz] = wz [sph, -tth cph, cph/cth]
+    xdot[PITCH] = wz * sph
+    xdot[ROLL] = -wz * tth * cph
+    xdot[YAW] = wz * cph / cth
+    return xdot
+
+
+def system_jacobian(x: np.ndarray) -> np.ndarray:
+    """System Jacobian ``F = df/dx`` (seed 6.3.2 with the z row corrected, SPEC 3.3 / E1).
+
+    Parameters
+    ----------
+    x : numpy.ndarray, shape (8,)
+
+    Returns
+    -------
+    numpy.ndarray, shape (8, 8)
+    """
+    cth, sth, tth = math.cos(x[PITCH]), math.sin(x[PITCH]), math.tan(x[PITCH])
+    cph, sph = math.cos(x[ROLL]), math.sin(x[ROLL])
+    cps, sps = math.cos(x[YAW]), math.sin(x[YAW])
+    v, wz = x[V], x[WZ]
+    F = np.zeros((N_STATES, N_STATES))
+    F[X, V] = -sps * cth
+    F[X, PITCH] = v * sps * sth
+    F[X, YAW] = -v * cps * cth
+    F[Y, V] = cps * cth
+    F[Y, PITCH] = -v * cps * sth
+    F[Y, YAW] = -v * sps * cth
+    F[Z, V] = sth
+    F[Z, PITCH] = v * cth
+    F[PITCH, ROLL] = wz * cph
+    F[PITCH, WZ] = sph
+    F[ROLL, PITCH] = -wz * cph / (cth * cth)
+    F[ROLL, ROLL] = wz * tth * sph
+    F[ROLL, WZ] = -tth * cph
+    F[YAW, PITCH] = wz * sth * cph / (cth * cth)
+    F[YAW, ROLL] = -wz * sph / cth
+    F[YAW, WZ] = cph / cth
+    return F
+
+
+def propagate_exact(x: np.ndarray, dt: float) -> np.ndarray:
+    """Propagate the state over ``dt`` along the exact circular arc about body z (SPEC 3.4).
+
+    With ``a = wz dt`` and body displacement per unit speed
+    ``u = [(cos a - 1)/wz, sin a / wz, 0]`` (Taylor series when |a| is tiny):
+    ``r+ = r + v R_b2n u`` and ``R+ = R_b2n Rz(a)``, from which the Euler angles are
+    extracted; ``v`` and ``wz`` are unchanged. Roll and yaw come out wrapped.
+
+    Parameters
+    ----------
+    x : numpy.ndarray, shape (8,)
+    dt : float
+        Step in seconds (>= 0).
+
+    Returns
+    -------
+    numpy.ndarray, shape (8,)
+    """
+    v, wz = x[V], x[WZ]
+    turn = wz * dt
+    u_body = np.zeros(3)
+    if abs(turn) > SMALL_TURN_RAD:
+        u_body[0] = (math.cos(turn) - 1.0) / wz
+        u_body[1] = math.sin(turn) / wz
+    else:
+        u_body[0] = -wz * dt * dt / 2.0 + wz**3 * dt**4 / 24.0
+        u_body[1] = dt - wz * wz * dt**3 / 6.0
+    R_nav_body = rotation_nav_body(x[PITCH], x[ROLL], x[YAW])
+    out = x.copy()
+    # r_k+1 = r_k + V R_k u
+    out[X:Z + 1] = x[X:Z + 1] + v * (R_nav_body @ u_body)
+    # R_k+1 = R_k Rz(a)
+    pitch, roll, yaw = euler_from_rotation(R_nav_body @ rotation_z(turn))
+    out[PITCH] = pitch
+    out[ROLL] = wrap_scalar(roll)
+    out[YAW] = wrap_scalar(yaw)
+    return out

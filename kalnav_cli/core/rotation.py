@@ -1,0 +1,104 @@
+"""Rotation matrix and Euler-rate matrix of Kelly's z-x-y Euler angles (seed 8.2.1; SPEC 1.2-1.4).
+
+Angles: pitch ``theta`` about the once-rotated x axis (nose up positive), roll ``phi`` about
+body y (right side down positive), yaw ``psi`` about nav z (counter-clockwise, 0 = north).
+``R_nav_body = Rz(psi) @ Rx(theta) @ Ry(phi)`` maps body-frame vectors into the nav frame.
+"""
+
+import math
+
+import numpy as np
+
+
+def rotation_nav_body(pitch: float, roll: float, yaw: float) -> np.ndarray:
+    """Rotation matrix body -> nav, ``R_b2n = Rz(yaw) Rx(pitch) Ry(roll)`` (SPEC 1.2).
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+        Columns are the body x (right), y (forward) and z (up) axes in nav coordinates.
+    """
+    cth, sth = math.cos(pitch), math.sin(pitch)
+    cph, sph = math.cos(roll), math.sin(roll)
+    cps, sps = math.cos(yaw), math.sin(yaw)
+    R = np.empty((3, 3))
+    R[0, 0] = cps * cph - sps * sth * sph
+    R[0, 1] = -sps * cth
+    R[0, 2] = cps * sph + sps * sth * cph
+    R[1, 0] = sps * cph + cps * sth * sph
+    R[1, 1] = cps * cth
+    R[1, 2] = sps * sph - cps * sth * cph
+    R[2, 0] = -cth * sph
+    R[2, 1] = sth
+    R[2, 2] = cth * cph
+    return R
+
+
+def euler_from_rotation(R_nav_body: np.ndarray):
+    """Recover (pitch, roll, yaw) from ``R_b2n`` (SPEC 1.2; valid for |pitch| < pi/2).
+
+    ``theta = asin(R[2,1])``, ``phi = atan2(-R[2,0], R[2,2])``, ``psi = atan2(-R[0,1], R[1,1])``.
+
+    Returns
+    -------
+    tuple of float
+        pitch, roll, yaw in radians; roll and yaw in [-pi, pi].
+    """
+    sth = min(1.0, max(-1.0, R_nav_body[2, 1]))
+    pitch = math.asin(sth)
+    roll = math.atan2(-R_nav_body[2, 0], R_nav_body[2, 2])
+    yaw = math.atan2(-R_nav_body[0, 1], R_nav_body[1, 1])
+    return pitch, roll, yaw
+
+
+def rotation_z(angle: float) -> np.ndarray:
+    """Rotation about z by ``angle`` (rad): ``[[c, -s, 0], [s, c, 0], [0, 0, 1]]``, shape (3, 3)."""
+    c, s = math.cos(angle), math.sin(angle)
+    Rz = np.eye(3)
+    Rz[0, 0] = c
+    Rz[0, 1] = -s
+    Rz[1, 0] = s
+    Rz[1, 1] = c
+    return Rz
+
+
+def euler_rate_matrix(pitch: float, roll: float) -> np.ndarray:
+    """Omega: body angular velocity -> Euler-angle rates, ``[thetadot, phidot, psidot] = Omega w_b``.
+
+    ``Omega = [[cph, 0, sph], [sph*tth, 1, -cph*tth], [-sph/cth, 0, cph/cth]]`` (SPEC 1.3),
+    singular at |pitch| = pi/2.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, 3)
+    """
+    cth, tth = math.cos(pitch), math.tan(pitch)
+    cph, sph = math.cos(roll), math.sin(roll)
+    Om = np.zeros((3, 3))
+    Om[0, 0] = cph
+    Om[0, 2] = sph
+    Om[1, 0] = sph * tth
+    Om[1, 1] = 1.0
+    Om[1, 2] = -cph * tth
+    Om[2, 0] = -sph / cth
+    Om[2, 2] = cph / cth
+    return Om
+
+
+def euler_axes_nav(pitch: float, yaw: float):
+    """The three Euler rotation axes in nav coordinates (SPEC 1.4).
+
+    ``u_theta = [cps, sps, 0]``, ``u_phi = [-sps*cth, cps*cth, sth]``, ``u_psi = [0, 0, 1]``;
+    for a fixed body vector a, ``d(R_b2n a)/d angle = u_angle x (R_b2n a)``.
+
+    Returns
+    -------
+    tuple of numpy.ndarray, each shape (3,)
+        u_theta, u_phi, u_psi.
+    """
+    cth, sth = math.cos(pitch), math.sin(pitch)
+    cps, sps = math.cos(yaw), math.sin(yaw)
+    u_theta = np.array([cps, sps, 0.0])
+    u_phi = np.array([-sps * cth, cps * cth, sth])
+    u_psi = np.array([0.0, 0.0, 1.0])
+    return u_theta, u_phi, u_psi

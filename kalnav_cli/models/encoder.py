@@ -1,0 +1,39 @@
+"""Wheel encoder forward speed (seed 7.1, 8.3.1; SPEC 6.1).
+
+``z = v_enc``; ``h(x) = v``; ``H = e_v``; ``sigma = max(sigma_min, SF |z|)``. The floor
+``sigma_min`` is not in the seed (E14): without it R = 0 at standstill.
+"""
+
+import numpy as np
+
+from kalnav_cli.core.state import N_STATES, V
+
+SIGMA_MIN, SCALE_FACTOR = range(2)
+
+
+def from_config(params, wheelbase_m):
+    """Parameter vector from the config keys ``sigma_min_mps`` and ``scale_factor``."""
+    return np.array([params["sigma_min_mps"], params["scale_factor"]], dtype=float)
+
+
+def convert(values, params):
+    """Readings (m/s) are already forward speed; returned unchanged, shape (n, 3)."""
+    return values
+
+
+def noise_sigma(z, params, component):
+    """``sigma = max(sigma_min, SF |z|)`` (m/s), elementwise over ``z``."""
+    return np.maximum(params[SIGMA_MIN], params[SCALE_FACTOR] * np.abs(z))
+
+
+def predict(x, params, component):
+    """``h(x) = v`` (m/s)."""
+    return x[V]
+
+
+def jacobian(x, params, component):
+    """``H = e_v``, shape (8,)."""
+    H = np.zeros(N_STATES)
+    H[V] = 1.0
+    return H
+

@@ -1,0 +1,56 @@
+"""Position fix in the nav frame with an antenna lever arm (seed 9.2 extended; SPEC 6.7, E17).
+
+The antenna sits at body offset ``a = lever_arm_body_m``; the fix is the antenna position::
+
+    h(x) = r + R_b2n a
+    H    = [ I_3 | 0 | u_theta x (R_b2n a) | u_phi x (R_b2n a) | u_psi x (R_b2n a) | 0 ]
+
+(columns x y z | v | pitch | roll | yaw | wz; SPEC 1.4 for the Euler axes). Each component
+is one row. Per-axis constant sigmas.
+"""
+
+import numpy as np
+
+from kalnav_cli.core.rotation import euler_axes_nav, rotation_nav_body
+from kalnav_cli.core.state import N_STATES, PITCH, ROLL, X, YAW
+
+SIGMA_X, SIGMA_Y, SIGMA_Z, LEVER_X, LEVER_Y, LEVER_Z = range(6)
+
+
+def from_config(params, wheelbase_m):
+    """Parameters from ``sigma_m`` (3) and ``lever_arm_body_m`` (3)."""
+    return np.array(list(params["sigma_m"]) + list(params["lever_arm_body_m"]), dtype=float)
+
+
+def convert(values, params):
+    """Nav-frame coordinates (m) are used as they are, shape (n, 3)."""
+    return values
+
+
+def noise_sigma(z, params, component):
+    """Constant sigma of axis ``component`` (m), broadcast over ``z``."""
+    return np.full(np.shape(z), params[SIGMA_X + component])
+
+
+def _lever_arm_nav(x, params):
+    """``R_b2n a``: the lever arm in nav coordinates (m), shape (3,)."""
+    lever_arm_body_m = params[LEVER_X:LEVER_Z + 1]
+    return rotation_nav_body(x[PITCH], x[ROLL], x[YAW]) @ lever_arm_body_m
+
+
+def predict(x, params, component):
+    """``h_i(x) = (r + R_b2n a)_i`` (m)."""
+    return x[X + component] + _lever_arm_nav(x, params)[component]
+
+
+def jacobian(x, params, component):
+    """Row ``component`` of ``H`` above, shape (8,)."""
+    lever_nav = _lever_arm_nav(x, params)
+    u_theta, u_phi, u_psi = euler_axes_nav(x[PITCH], x[YAW])
+    H = np.zeros(N_STATES)
+    H[X + component] = 1.0
+    H[PITCH] = np.cross(u_theta, lever_nav)[component]
+    H[ROLL] = np.cross(u_phi, lever_nav)[component]
+    H[YAW] = np.cross(u_psi, lever_nav)[component]
+    return H
+

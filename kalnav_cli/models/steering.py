@@ -1,0 +1,64 @@
+"""Steering encoder: road-wheel angle of a bicycle (Ackermann) model (seed 7.5, 8.3.4; SPEC 6.5).
+
+``h(x) = atan(L wz / v)`` with wheelbase L. ``atan``, not ``atan2``: correct when reversing.
+Singularity-free Jacobian (equal to the seed's chain-rule form)::
+
+    H[v]  = -L wz / (v^2 + L^2 wz^2)
+    H[wz] =  L v  / (v^2 + L^2 wz^2)
+
+Discard rule: a reading is not used when ``|v| < v_min`` or ``v^2 + L^2 wz^2 < eps``; the
+prediction ``atan(0/0)`` is undefined and ill-conditioned at crawling speed (seed 7.5; E15).
+A hand-wheel reading is divided by the steering ratio to give the road-wheel angle.
+"""
+
+import math
+
+import numpy as np
+
+from kalnav_cli.core.angles import wrap
+from kalnav_cli.core.state import N_STATES, V, WZ
+
+SIGMA, RATIO, MIN_SPEED, WHEELBASE = range(4)
+
+#: Smallest usable ``v^2 + L^2 wz^2`` (m^2/s^2).
+EPS_SPEED_SQ = 1e-6
+
+
+def from_config(params, wheelbase_m):
+    """Parameters from ``sigma_deg``, ``steering_ratio``, ``min_speed_mps`` and the wheelbase."""
+    return np.array(
+        [math.radians(params["sigma_deg"]), params["steering_ratio"], params["min_speed_mps"], wheelbase_m]
+    )
+
+
+def convert(values, params):
+    """Road-wheel angle ``alpha = reading / ratio`` (rad), shape (n, 3)."""
+    return wrap(values / params[RATIO])
+
+
+def noise_sigma(z, params, component):
+    """Constant sigma of the road-wheel angle (rad), broadcast over ``z``."""
+    return np.full(np.shape(z), params[SIGMA])
+
+
+def predict(x, params, component):
+    """``h(x) = atan(L wz / v)`` (rad)."""
+    return math.atan(params[WHEELBASE] * x[WZ] / x[V])
+
+
+def jacobian(x, params, component):
+    """Singularity-free ``H`` with entries at v and wz, shape (8,)."""
+    L = params[WHEELBASE]
+    v, wz = x[V], x[WZ]
+    denom = v * v + L * L * wz * wz
+    H = np.zeros(N_STATES)
+    H[V] = -L * wz / denom
+    H[WZ] = L * v / denom
+    return H
+
+
+def applicable(x, params):
+    """False when the speed is below ``v_min`` or ``v^2 + L^2 wz^2`` is below eps."""
+    L = params[WHEELBASE]
+    v, wz = x[V], x[WZ]
+    return abs(v) >= params[MIN_SPEED] and v * v + L * L * wz * wz >= EPS_SPEED_SQ

@@ -1,0 +1,125 @@
+"""Measurement models: every Jacobian in the registry against central differences, known values."""
+
+import math
+
+import numpy as np
+import pytest
+from numdiff import central_jacobian
+from test_core_kinematics import random_states
+
+from kalnav_cli.core.angles import wrap
+from kalnav_cli.core.state import PITCH, ROLL, V, WZ, X, YAW, Z
+from kalnav_cli.models import compass, doppler, encoder, steering
+from kalnav_cli.models.dispatch import MODEL_MODULES, measure, sensor_parameters, usable
+from kalnav_cli.models.registry import SENSOR_TYPES
+
+#: A config-like parameter set per type, exercising every parameter (lever arms non-zero).
+EXAMPLE_PARAMS = {
+    "encoder": {"sigma_min_mps": 0.02, "scale_factor": 0.01},
+    "doppler": {"sigma_min_mps": 0.05, "scale_factor": 0.02, "slant_deg": 30.0},
+    "steering": {"sigma_deg": 0.5, "steering_ratio": 15.0, "min_speed_mps": 0.3},
+    "gyro": {"sigma_degps": 0.3},
+    "compass": {"sigma_deg": 2.0, "convention": "heading_deg", "declination_deg": -11.0},
+    "ahrs": {"sigma_deg": 0.5, "yaw_sigma_factor": 3.0},
+    "gps": {"sigma_m": (1.5, 1.5, 3.0), "lever_arm_body_m": (0.4, 1.0, 1.5)},
+    "survey": {"sigma_m": (0.05, 0.05, 0.05), "lever_arm_body_m": (-0.3, 2.0, 0.5)},
+}
+WHEELBASE_M = 2.7
+
+
+def test_every_registered_type_has_a_model_and_example():
+    assert set(MODEL_MODULES) == set(SENSOR_TYPES) == set(EXAMPLE_PARAMS)
+
+
+def model_vector(type_name, params):
+    code = SENSOR_TYPES[type_name].code
+    dim = SENSOR_TYPES[type_name].dim
+    return lambda x: np.array([measure(code, c, x, params)[0] for c in range(dim)])
+
+
+@pytest.mark.parametrize("type_name", sorted(SENSOR_TYPES))
+@pytest.mark.parametrize("x", random_states(16, seed=7))
+def test_measurement_jacobian_matches_central_differences(type_name, x):
+    st = SENSOR_TYPES[type_name]
+    params = sensor_parameters(type_name, EXAMPLE_PARAMS[type_name], WHEELBASE_M)
+    if not usable(st.code, x, params):
+        x = x.copy()
+        x[V] = 5.0
+    numeric = central_jacobian(model_vector(type_name, params), x, step=1e-6, angle_output=st.angle_fields)
+    analytic = np.array([measure(st.code, c, x, params)[1] for c in range(st.dim)])
+    scale = max(1.0, np.abs(numeric).max())
+    assert np.abs(analytic - numeric).max() < 1e-6 * scale, type_name
+
+
+def test_gps_lever_arm_known_value():
+    """Heading west (yaw +90 deg), antenna 1 m forward, 1.5 m up: the fix is 1 m west of r."""
+    params = sensor_parameters("gps", {"sigma_m": (1, 1, 1), "lever_arm_body_m": (0, 1.0, 1.5)}, WHEELBASE_M)
+    x = np.array([10.0, 20.0, 5.0, 3.0, 0, 0, math.pi / 2, 0])
+    h = [measure(SENSOR_TYPES["gps"].code, c, x, params)[0] for c in range(3)]
+    np.testing.assert_allclose(h, [9.0, 20.0, 6.5], atol=1e-12)
+    # d h_x / d yaw: turning the antenna arm (pointing west) counter-clockwise moves it south
+    H_x = measure(SENSOR_TYPES["gps"].code, 1, x, params)[1]
+    assert H_x[YAW] == pytest.approx(-1.0) and H_x[1] == 1.0
+
+
+def test_steering_prediction_sign_and_reverse():
+    params = sensor_parameters("steering", EXAMPLE_PARAMS["steering"], WHEELBASE_M)
+    x = np.zeros(8)
+    x[V], x[WZ] = 10.0, 0.2  # turning left
+    h = steering.predict(x, params, 0)
+    assert h == pytest.approx(math.atan(2.7 * 0.2 / 10.0))
+    x[V] = -10.0  # reversing with the same yaw rate: the wheels point right (atan, not atan2)
+    assert steering.predict(x, params, 0) == pytest.approx(-math.atan(2.7 * 0.2 / 10.0))
+
+
+def test_steering_discard_rule():
+    params = sensor_parameters("steering", EXAMPLE_PARAMS["steering"], WHEELBASE_M)
+    x = np.zeros(8)
+    code = SENSOR_TYPES["steering"].code
+    assert not usable(code, x, params)
+    x[V] = 0.29
+    assert not usable(code, x, params)
+    x[V] = 0.31
+    assert usable(code, x, params)
+    assert usable(SENSOR_TYPES["encoder"].code, np.zeros(8), params)
+
+
+def test_steering_ratio_converts_hand_wheel_to_road_wheel():
+    params = sensor_parameters("steering", EXAMPLE_PARAMS["steering"], WHEELBASE_M)
+    z = steering.convert(np.array([[math.radians(150.0), np.nan, np.nan]]), params)
+    assert z[0, 0] == pytest.approx(math.radians(10.0))
+
+
+def test_encoder_noise_has_a_floor():
+    params = sensor_parameters("encoder", EXAMPLE_PARAMS["encoder"], WHEELBASE_M)
+    np.testing.assert_allclose(encoder.noise_sigma(np.array([0.0, 1.0, -10.0]), params, 0), [0.02, 0.02, 0.1])
+
+
+def test_doppler_slant_correction():
+    params = sensor_parameters("doppler", EXAMPLE_PARAMS["doppler"], WHEELBASE_M)
+    z = doppler.convert(np.array([[10.0 * math.cos(math.radians(30)), np.nan, np.nan]]), params)
+    assert z[0, 0] == pytest.approx(10.0)
+
+
+def test_compass_heading_convention():
+    """Heading 90 deg (east, clockwise) with declination -11 deg is yaw -(90 - 11) deg."""
+    params = sensor_parameters("compass", EXAMPLE_PARAMS["compass"], WHEELBASE_M)
+    z = compass.convert(np.array([[90.0, np.nan, np.nan], [190.0, np.nan, np.nan]]), params)
+    assert z[0, 0] == pytest.approx(math.radians(-79.0))
+    assert z[1, 0] == pytest.approx(wrap(math.radians(-179.0)))
+
+
+def test_angle_innovation_wraps_across_pi():
+    """A +179 deg state with a -179 deg reading gives a +2 deg residual (SPEC 11.3)."""
+    x = np.zeros(8)
+    x[YAW] = math.radians(179)
+    params = sensor_parameters("ahrs", EXAMPLE_PARAMS["ahrs"], WHEELBASE_M)
+    h, _ = measure(SENSOR_TYPES["ahrs"].code, 2, x, params)
+    assert math.degrees(wrap(math.radians(-179) - h)) == pytest.approx(2.0)
+
+
+def test_registry_angle_fields_match_models():
+    assert SENSOR_TYPES["ahrs"].angle_fields == (True, True, True)
+    assert SENSOR_TYPES["gps"].angle_fields == (False, False, False)
+    assert SENSOR_TYPES["compass"].fields == ("yaw",)
+    assert (X, Z, PITCH, ROLL) == (0, 2, 4, 5)

@@ -1,0 +1,182 @@
+"""The validated configuration: frozen dataclasses mirroring the TOML tables.
+
+Field names are the TOML key names (units in the names); values are in the user's units, so
+angles are in degrees where a name ends in ``_deg`` or ``_degps``. Mappings are read-only.
+"""
+
+import dataclasses
+import hashlib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from kalnav_cli.config.toml_text import dump_toml
+
+_BANNER = (
+    "Effective kalnav configuration, every default filled in (written by kalnav_cli.config).",
+)
+
+
+@dataclass(frozen=True)
+class InitialConfig:
+    """``[filter.initial]``: initial state and standard deviations (nav frame, degrees)."""
+
+    position_m: tuple
+    speed_mps: float
+    attitude_deg: tuple
+    yaw_rate_degps: float
+    sigma_position_m: tuple
+    sigma_speed_mps: float
+    sigma_attitude_deg: tuple
+    sigma_yaw_rate_degps: float
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """``[filter]``: model name, nominal predict step T (s) and output rate (Hz, 0 = every step)."""
+
+    model: str
+    predict_step_s: float
+    output_rate_hz: float
+    initial: InitialConfig
+
+
+@dataclass(frozen=True)
+class ProcessNoiseConfig:
+    """``[process_noise]``: the per-step process noise parameters of SPEC 5."""
+
+    a_max_mps2: float
+    a_weights: tuple
+    omega_max_degps: float
+    omega_weights: tuple
+    tau_s: float
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """``[vehicle]``: vehicle geometry."""
+
+    wheelbase_m: float
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """``[sensors.<name>]``: one sensor.
+
+    Attributes
+    ----------
+    name : str
+        Sensor name (the table name; the ``sensor`` column of a log).
+    type : str
+        Key of :data:`kalnav_cli.models.registry.SENSOR_TYPES`.
+    enabled, gate : bool
+        Use the readings; apply the chi-square gate.
+    gate_probability : float
+        Gate probability in (0, 1).
+    params : Mapping
+        Type-specific keys -> value (float, tuple of 3 floats or str), in schema order.
+    """
+
+    name: str
+    type: str
+    enabled: bool
+    gate: bool
+    gate_probability: float
+    params: Mapping
+
+    def to_dict(self) -> dict:
+        """The sensor table as plain TOML data (name excluded: it is the table's key)."""
+        common = {"type": self.type, "enabled": self.enabled, "gate": self.gate,
+                  "gate_probability": self.gate_probability}
+        return _plain({**common, **self.params})
+
+
+@dataclass(frozen=True)
+class InputConfig:
+    """``[inputs.<name>]``: how to read a log file in its own layout.
+
+    Attributes
+    ----------
+    name : str
+        Mapping name (the table name).
+    match : str
+        fnmatch glob on the file's basename.
+    time_column : str
+        Column of the time stamps; ``t_s = column*time_scale + time_offset_s``.
+    time_scale : float
+        Seconds per unit of the time column.
+    time_offset_s : float
+        Offset added after scaling (s).
+    columns : Mapping
+        ``"sensor.field"`` -> column name, sorted by key.
+    scale : Mapping
+        ``"sensor.field"`` -> multiplier of the column (a subset of the keys of ``columns``).
+    """
+
+    name: str
+    match: str
+    time_column: str
+    time_scale: float
+    time_offset_s: float
+    columns: Mapping
+    scale: Mapping
+
+    def to_dict(self) -> dict:
+        """The mapping table as plain TOML data (name excluded: it is the table's key)."""
+        names = (f.name for f in dataclasses.fields(self) if f.name != "name")
+        return _plain({name: getattr(self, name) for name in names})
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole validated configuration.
+
+    Equality compares the effective configuration only, not ``source``.
+
+    Attributes
+    ----------
+    source : str
+        The path as given to :func:`load_config`, or ``"<built-in default>"``.
+    filter, process_noise, vehicle
+        The fixed tables.
+    sensors : Mapping
+        Sensor name -> :class:`SensorConfig`, in sorted-name order.
+    inputs : Mapping
+        Mapping name -> :class:`InputConfig`, in sorted-name order.
+    """
+
+    source: str = field(compare=False)
+    filter: FilterConfig
+    process_noise: ProcessNoiseConfig
+    vehicle: VehicleConfig
+    sensors: Mapping
+    inputs: Mapping
+
+    def to_dict(self) -> dict:
+        """The effective configuration as a nested plain dict in a fixed key order."""
+        return {
+            "filter": _plain(self.filter),
+            "process_noise": _plain(self.process_noise),
+            "vehicle": _plain(self.vehicle),
+            "sensors": {name: sensor.to_dict() for name, sensor in self.sensors.items()},
+            "inputs": {name: mapping.to_dict() for name, mapping in self.inputs.items()},
+        }
+
+    def to_toml(self) -> str:
+        """The effective configuration as TOML text; loading it gives an equal config."""
+        return dump_toml(self.to_dict(), header=_BANNER)
+
+    @property
+    def sha256(self) -> str:
+        """Hex SHA-256 of :meth:`to_toml` (UTF-8)."""
+        return hashlib.sha256(self.to_toml().encode("utf-8")).hexdigest()
+
+
+def _plain(value):
+    """Dataclasses and mappings -> dicts, tuples -> lists, recursively."""
+    if dataclasses.is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {name: _plain(item) for name, item in value.items()}
+    if isinstance(value, tuple):
+        return [_plain(item) for item in value]
+    return value

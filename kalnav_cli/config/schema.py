@@ -1,0 +1,260 @@
+"""The one table of configuration keys: kind, range, default, unit and documentation of each.
+
+Validation (:mod:`kalnav_cli.config.validate`), the defaults, :func:`reference_toml` and
+:func:`starter_toml` all read these tables, so every key is described in exactly one place.
+Values stay in the user's units (degrees where a key ends in ``_deg``); the pipeline converts.
+"""
+
+from dataclasses import dataclass
+from types import MappingProxyType
+
+from kalnav_cli.models.registry import SENSOR_TYPES
+
+#: Value kinds of a key.
+NUMBER, VECTOR3, BOOL, STRING, CHOICE, MAPPING = "number", "vector3", "bool", "string", "choice", "mapping"
+
+
+class _Required:
+    """Sentinel default of a key that must be given."""
+
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED = _Required()
+
+
+@dataclass(frozen=True)
+class Range:
+    """An interval of allowed numbers; ``None`` bounds are unbounded.
+
+    Attributes
+    ----------
+    low, high : float or None
+        Bounds.
+    low_open, high_open : bool
+        True where the bound itself is excluded.
+    """
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+
+    def contains(self, value: float) -> bool:
+        """True if ``value`` lies in the interval."""
+        above = self.low is None or value > self.low or (not self.low_open and value == self.low)
+        below = self.high is None or value < self.high or (not self.high_open and value == self.high)
+        return above and below
+
+    def describe(self) -> str:
+        """Text such as ``> 0``, ``>= 0`` or ``in (0, 10]``."""
+        if self.high is None:
+            return f"{'>' if self.low_open else '>='} {self.low:g}"
+        left = "(" if self.low_open else "["
+        right = ")" if self.high_open else "]"
+        return f"in {left}{self.low:g}, {self.high:g}{right}"
+
+
+def gt(low: float) -> Range:
+    """The numbers greater than ``low``."""
+    return Range(low=low, low_open=True)
+
+
+def ge(low: float) -> Range:
+    """The numbers greater than or equal to ``low``."""
+    return Range(low=low)
+
+
+@dataclass(frozen=True)
+class Key:
+    """Specification of one configuration key.
+
+    Attributes
+    ----------
+    name : str
+        Key name as written in TOML.
+    kind : str
+        One of NUMBER, VECTOR3 (array of 3 numbers), BOOL, STRING (non-empty), CHOICE (one of
+        ``choices``) or MAPPING (a table whose entries the validator checks itself).
+    default : object
+        Default value in the user's units (tuple for VECTOR3), or :data:`REQUIRED`.
+    doc : str
+        One or two sentences for the reference comments.
+    unit : str
+        Unit of the value ("" for none).
+    range : Range or None
+        Allowed numbers (each element for VECTOR3).
+    choices : tuple of str
+        Allowed strings of a CHOICE key.
+    label : str
+        What a CHOICE value is called in errors ("unknown sensor type 'x'").
+    """
+
+    name: str
+    kind: str
+    default: object
+    doc: str
+    unit: str = ""
+    range: Range | None = None
+    choices: tuple = ()
+    label: str = "value"
+
+
+@dataclass(frozen=True)
+class Table:
+    """A fixed table of the config: dotted name, documentation and keys."""
+
+    name: str
+    doc: str
+    keys: tuple
+
+    @property
+    def parts(self) -> tuple:
+        """The key path of the table as a tuple of names."""
+        return tuple(self.name.split("."))
+
+
+FILTER = Table("filter", "The estimator and its time base.", (
+    Key("model", CHOICE, "kelly8", "State-space model of the filter (SPEC 3).",
+        choices=("kelly8",), label="filter model"),
+    Key("predict_step_s", NUMBER, 0.1,
+        "Nominal predict step T. The process-noise sigmas are per T; longer gaps between "
+        "measurements are propagated in sub-steps no longer than T.",
+        "s", Range(0, 10, low_open=True)),
+    Key("output_rate_hz", NUMBER, 0.0,
+        "Rate of the output state rows; 0 writes a state row every predict step.", "Hz", ge(0)),
+))
+
+FILTER_INITIAL = Table("filter.initial", "Initial state and its standard deviations (SPEC 11.6).", (
+    Key("position_m", VECTOR3, (0.0, 0.0, 0.0), "Initial nav-frame position (x east, y north, z up).", "m"),
+    Key("speed_mps", NUMBER, 0.0, "Initial forward speed along body y.", "m/s"),
+    Key("attitude_deg", VECTOR3, (0.0, 0.0, 0.0),
+        "Initial (pitch, roll, yaw); yaw 0 = north, counter-clockwise positive.", "deg"),
+    Key("yaw_rate_degps", NUMBER, 0.0, "Initial angular rate about body z.", "deg/s"),
+    Key("sigma_position_m", VECTOR3, (10.0, 10.0, 10.0), "Standard deviation of x, y, z.", "m", ge(0)),
+    Key("sigma_speed_mps", NUMBER, 1.0, "Standard deviation of the speed.", "m/s", ge(0)),
+    Key("sigma_attitude_deg", VECTOR3, (5.0, 5.0, 10.0),
+        "Standard deviation of pitch, roll and yaw.", "deg", ge(0)),
+    Key("sigma_yaw_rate_degps", NUMBER, 5.0, "Standard deviation of the yaw rate.", "deg/s", ge(0)),
+))
+
+PROCESS_NOISE = Table("process_noise", "Per-step process noise of the body-frame model (SPEC 5).", (
+    Key("a_max_mps2", NUMBER, 3.0,
+        "Largest acceleration of the vehicle; must bound the real accelerations.", "m/s^2", gt(0)),
+    Key("a_weights", VECTOR3, (0.1, 1.0, 0.3),
+        "Weights of a_max along body x, y, z.", "", ge(0)),
+    Key("omega_max_degps", NUMBER, 15.0, "Largest angular rate of the vehicle.", "deg/s", gt(0)),
+    Key("omega_weights", VECTOR3, (0.3, 0.3, 1.0),
+        "Weights of omega_max about body x, y, z.", "", ge(0)),
+    Key("tau_s", NUMBER, 1.0, "Time to go from zero to the largest angular rate.", "s", gt(0)),
+))
+
+VEHICLE = Table("vehicle", "Vehicle geometry.", (
+    Key("wheelbase_m", NUMBER, 2.7, "Distance between the axles (steering model, SPEC 6.5).", "m", gt(0)),
+))
+
+#: The fixed tables, in the order they are written.
+FIXED_TABLES = (FILTER, FILTER_INITIAL, PROCESS_NOISE, VEHICLE)
+
+#: Top-level table names, in the order they are written.
+TOP_LEVEL = ("filter", "process_noise", "vehicle", "sensors", "inputs")
+
+SENSORS_DOC = (
+    "One table [sensors.<name>] per sensor; <name> uses letters, digits, '_' and '-' and is the "
+    "value of the 'sensor' column of a log. 'type' selects the keys that follow it."
+)
+
+#: The key that selects the other keys of a sensor table.
+TYPE_KEY = Key("type", CHOICE, REQUIRED, "Sensor type (SPEC 6).", choices=tuple(sorted(SENSOR_TYPES)),
+               label="sensor type")
+
+#: Keys of every sensor table, in the order they are written.
+SENSOR_COMMON_KEYS = (
+    TYPE_KEY,
+    Key("enabled", BOOL, True, "false: the sensor's readings are not applied to the filter."),
+    Key("gate", BOOL, True, "Reject readings whose innovation fails the chi-square gate."),
+    Key("gate_probability", NUMBER, 0.997,
+        "Gate probability: a reading is rejected when its NIS exceeds the chi-square quantile "
+        "of this probability with as many degrees of freedom as the sensor has fields.",
+        "", Range(0, 1, low_open=True, high_open=True)),
+)
+
+
+def _speed_noise(sigma_min_mps: float, scale_factor: float) -> tuple:
+    """Keys of a speed sensor whose sigma is max(sigma_min, scale_factor*|v|) (SPEC 6.1, 6.2)."""
+    return (
+        Key("sigma_min_mps", NUMBER, sigma_min_mps, "Floor of the speed standard deviation.", "m/s", gt(0)),
+        Key("scale_factor", NUMBER, scale_factor,
+            "Standard deviation per unit speed: sigma = max(sigma_min_mps, scale_factor*|v|).",
+            "", Range(0, 1, high_open=True)),
+    )
+
+
+def _position_fix(sigma_m: tuple) -> tuple:
+    """Keys of a position fix of a point at a body-frame lever arm (SPEC 6.6, 6.7)."""
+    return (
+        Key("sigma_m", VECTOR3, sigma_m, "Standard deviation of the nav x, y, z fix.", "m", gt(0)),
+        Key("lever_arm_body_m", VECTOR3, (0.0, 0.0, 0.0),
+            "Position of the fixed point in the body frame (x right, y forward, z up).", "m"),
+    )
+
+
+#: Type-specific keys of each sensor type, in the order they are written.
+SENSOR_PARAM_KEYS = MappingProxyType({
+    "encoder": _speed_noise(0.02, 0.01),
+    "doppler": _speed_noise(0.05, 0.02) + (
+        Key("slant_deg", NUMBER, 0.0, "Beam depression angle; the reading is v*cos(slant).", "deg",
+            Range(0, 85)),
+    ),
+    "steering": (
+        Key("sigma_deg", NUMBER, 0.5, "Standard deviation of the road-wheel angle.", "deg", gt(0)),
+        Key("steering_ratio", NUMBER, 1.0, "Road-wheel angle = reading / steering_ratio.", "", gt(0)),
+        Key("min_speed_mps", NUMBER, 0.3,
+            "Readings are discarded while |v| is below this speed (SPEC 6.5).", "m/s", ge(0)),
+    ),
+    "gyro": (
+        Key("sigma_degps", NUMBER, 0.3, "Standard deviation of the rate about body z.", "deg/s", gt(0)),
+    ),
+    "compass": (
+        Key("sigma_deg", NUMBER, 2.0, "Standard deviation of the yaw.", "deg", gt(0)),
+        Key("convention", CHOICE, "yaw_rad",
+            "yaw_rad: the yaw column is Kelly's yaw in radians; heading_deg: it holds the heading "
+            "in degrees clockwise from magnetic north (SPEC 1.6).",
+            choices=("yaw_rad", "heading_deg"), label="compass convention"),
+        Key("declination_deg", NUMBER, 0.0,
+            "Magnetic declination, east positive; used with heading_deg.", "deg", Range(-180, 180)),
+    ),
+    "ahrs": (
+        Key("sigma_deg", NUMBER, 0.5, "Standard deviation of pitch and roll.", "deg", gt(0)),
+        Key("yaw_sigma_factor", NUMBER, 3.0, "Yaw standard deviation = yaw_sigma_factor*sigma_deg.",
+            "", ge(1)),
+    ),
+    "gps": _position_fix((1.5, 1.5, 3.0)),
+    "survey": _position_fix((0.05, 0.05, 0.05)),
+})
+
+INPUTS_DOC = (
+    "One table [inputs.<name>] per file layout that is not kalnav's long format. A log file "
+    "whose basename matches 'match' is read with this mapping."
+)
+
+#: Keys of every input mapping table, in the order they are written.
+INPUT_KEYS = (
+    Key("match", STRING, REQUIRED, "fnmatch glob on the file's basename, e.g. \"dr*.csv\"."),
+    Key("time_column", STRING, REQUIRED, "Column holding the time stamps."),
+    Key("time_scale", NUMBER, 1.0,
+        "Seconds per unit of the time column (0.001 for milliseconds).", "s/unit", gt(0)),
+    Key("time_offset_s", NUMBER, 0.0,
+        "Added to the scaled time: t = time*time_scale + time_offset_s.", "s"),
+    Key("columns", MAPPING, REQUIRED,
+        "Non-empty table \"sensor.field\" = \"column name\": the column feeding each field of a "
+        "configured sensor (keys quoted, since they contain a dot)."),
+    Key("scale", MAPPING, MappingProxyType({}),
+        "Table \"sensor.field\" = multiplier applied to that column (keys of 'columns'; not 0)."),
+)
+
+
+def sensor_keys(type_name: str) -> tuple:
+    """All keys of a sensor table of type ``type_name`` (common keys first)."""
+    return SENSOR_COMMON_KEYS + SENSOR_PARAM_KEYS[type_name]

@@ -1,0 +1,224 @@
+"""Checking a parsed TOML document against :mod:`kalnav_cli.config.schema` and building a Config.
+
+The first problem found raises :class:`~kalnav_cli.errors.ConfigError` with the message
+``"<source>: <key.path>: <problem>"``. Nothing is repaired: ints are accepted where numbers are
+expected (and stored as float), everything else must be exactly as the schema says.
+"""
+
+import math
+import re
+from types import MappingProxyType
+
+from kalnav_cli.config import schema
+from kalnav_cli.config.model import (
+    Config, FilterConfig, InitialConfig, InputConfig, ProcessNoiseConfig, SensorConfig, VehicleConfig,
+)
+from kalnav_cli.config.toml_text import key_path
+from kalnav_cli.errors import ConfigError
+from kalnav_cli.models.registry import SENSOR_TYPES
+
+_NAME = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def build_config(document: dict, source: str) -> Config:
+    """Validate a parsed TOML document and return the effective :class:`Config`.
+
+    Parameters
+    ----------
+    document : dict
+        As returned by ``tomllib.loads``.
+    source : str
+        Where the document came from; starts every error message and becomes ``Config.source``.
+
+    Raises
+    ------
+    ConfigError
+        On the first unknown key, missing required key, wrong type or out-of-range value.
+    """
+    return _Validator(source).config(document)
+
+
+def describe(value) -> str:
+    """A TOML value for messages: ``string 'fast'``, ``number -1``, ``boolean true``, ``table``."""
+    if isinstance(value, bool):
+        return f"boolean {'true' if value else 'false'}"
+    if isinstance(value, (int, float)):
+        return f"number {value!r}"
+    if isinstance(value, str):
+        return f"string {value!r}"
+    if isinstance(value, list):
+        return f"array of {len(value)}"
+    if isinstance(value, dict):
+        return "table"
+    return f"{type(value).__name__} {value}"
+
+
+class _Validator:
+    """Validation of one document; ``source`` prefixes every message."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, parts: tuple, problem: str):
+        raise ConfigError(f"{self.source}: {key_path(parts)}: {problem}")
+
+    def config(self, document: dict) -> Config:
+        self.check_known(document, (), schema.TOP_LEVEL, "")
+        values = {}
+        for table in schema.FIXED_TABLES:
+            subtables = tuple(t.parts[-1] for t in schema.FIXED_TABLES if t.parts[:-1] == table.parts)
+            values[table.name] = self.table(self.subtable(document, table.parts), table.parts,
+                                            table.keys, f" in {table.name}", subtables)
+        sensors = self.sensors(document)
+        return Config(
+            source=self.source,
+            filter=FilterConfig(**values["filter"], initial=InitialConfig(**values["filter.initial"])),
+            process_noise=ProcessNoiseConfig(**values["process_noise"]),
+            vehicle=VehicleConfig(**values["vehicle"]),
+            sensors=sensors,
+            inputs=self.inputs(document, sensors),
+        )
+
+    def subtable(self, document: dict, parts: tuple) -> dict:
+        """The table at ``parts`` ({} when absent); an error when it is not a table."""
+        node = document
+        for depth, name in enumerate(parts, start=1):
+            node = node.get(name, {})
+            if not isinstance(node, dict):
+                self.fail(parts[:depth], f"expected a table, got {describe(node)}")
+        return node
+
+    def check_known(self, table: dict, parts: tuple, names, context: str) -> None:
+        """An error for the first entry of ``table`` that is not in ``names``."""
+        for name, value in table.items():
+            if name not in names:
+                what = "table" if isinstance(value, dict) else "key"
+                self.fail(parts + (name,), f"unknown {what} (known{context}: {', '.join(sorted(names))})")
+
+    def table(self, table: dict, parts: tuple, keys: tuple, context: str, subtables=()) -> dict:
+        """Check ``table`` against ``keys``; return key name -> value with defaults filled in."""
+        self.check_known(table, parts, tuple(key.name for key in keys) + tuple(subtables), context)
+        values = {}
+        for key in keys:
+            if key.name in table:
+                values[key.name] = self.value(key, table[key.name], parts + (key.name,))
+            elif key.default is schema.REQUIRED:
+                self.fail(parts + (key.name,), "missing required key")
+            else:
+                values[key.name] = key.default
+        return values
+
+    def value(self, key: schema.Key, raw, parts: tuple):
+        """The checked value of one key (float for numbers, tuple of 3 floats for vectors)."""
+        if key.kind == schema.NUMBER:
+            return self.number(raw, parts, key.range)
+        if key.kind == schema.VECTOR3:
+            if not isinstance(raw, list) or len(raw) != 3:
+                got = len(raw) if isinstance(raw, list) else describe(raw)
+                self.fail(parts, f"expected 3 numbers, got {got}")
+            return tuple(self.number(item, parts + (i,), key.range) for i, item in enumerate(raw))
+        if key.kind == schema.BOOL:
+            if not isinstance(raw, bool):
+                self.fail(parts, f"expected true or false, got {describe(raw)}")
+            return raw
+        if key.kind == schema.MAPPING:
+            if not isinstance(raw, dict):
+                self.fail(parts, f"expected a table, got {describe(raw)}")
+            return raw
+        text = self.string(raw, parts)
+        if key.kind == schema.CHOICE and text not in key.choices:
+            self.fail(parts, f"unknown {key.label} {text!r} (known: {', '.join(key.choices)})")
+        return text
+
+    def number(self, raw, parts: tuple, allowed: schema.Range | None) -> float:
+        """A finite number in ``allowed``, as float."""
+        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+            self.fail(parts, f"expected a number, got {describe(raw)}")
+        try:
+            value = float(raw)
+        except OverflowError:
+            value = math.inf
+        if not math.isfinite(value):
+            self.fail(parts, f"must be a finite number, got {raw!r}")
+        if allowed is not None and not allowed.contains(value):
+            self.fail(parts, f"must be {allowed.describe()}, got {raw!r}")
+        return value
+
+    def string(self, raw, parts: tuple) -> str:
+        """A non-empty string."""
+        if not isinstance(raw, str):
+            self.fail(parts, f"expected a string, got {describe(raw)}")
+        if not raw:
+            self.fail(parts, "must not be empty")
+        return raw
+
+    def name(self, name: str, parts: tuple) -> None:
+        """Table names of sensors and inputs are TOML bare keys."""
+        if not _NAME.fullmatch(name):
+            self.fail(parts, "invalid name (use letters, digits, '_' and '-')")
+
+    def sensors(self, document: dict) -> MappingProxyType:
+        """``[sensors.<name>]`` tables -> name -> SensorConfig, sorted by name."""
+        sensors = {}
+        for name in sorted(self.subtable(document, ("sensors",))):
+            parts = ("sensors", name)
+            self.name(name, parts)
+            body = self.subtable(document, parts)
+            if "type" not in body:
+                self.fail(parts + ("type",), "missing required key")
+            type_name = self.value(schema.TYPE_KEY, body["type"], parts + ("type",))
+            values = self.table(body, parts, schema.sensor_keys(type_name), f" for {type_name}")
+            params = {key.name: values.pop(key.name) for key in schema.SENSOR_PARAM_KEYS[type_name]}
+            sensors[name] = SensorConfig(name=name, params=MappingProxyType(params), **values)
+        return MappingProxyType(sensors)
+
+    def inputs(self, document: dict, sensors) -> MappingProxyType:
+        """``[inputs.<name>]`` tables -> name -> InputConfig, sorted by name."""
+        inputs = {}
+        for name in sorted(self.subtable(document, ("inputs",))):
+            parts = ("inputs", name)
+            self.name(name, parts)
+            body = self.subtable(document, parts)
+            values = self.table(body, parts, schema.INPUT_KEYS, f" in inputs.{name}")
+            values["columns"] = self.columns(values, parts + ("columns",), sensors)
+            values["scale"] = self.scales(values, parts + ("scale",))
+            inputs[name] = InputConfig(name=name, **values)
+        return MappingProxyType(inputs)
+
+    def columns(self, values: dict, parts: tuple, sensors) -> MappingProxyType:
+        """``columns``: "sensor.field" of a configured sensor -> non-empty column name."""
+        if not values["columns"]:
+            self.fail(parts, "must map at least one \"sensor.field\" to a column")
+        columns = {}
+        for key in sorted(values["columns"]):
+            entry = parts + (key,)
+            self.sensor_field(key, entry, sensors)
+            column = self.string(values["columns"][key], entry)
+            if column == values["time_column"]:
+                self.fail(entry, f"column {column!r} is the time column")
+            columns[key] = column
+        return MappingProxyType(columns)
+
+    def sensor_field(self, key: str, parts: tuple, sensors) -> None:
+        """``key`` must be "sensor.field" naming a configured sensor and a field of its type."""
+        sensor, dot, field = key.partition(".")
+        if not dot or not sensor or not field:
+            self.fail(parts, 'expected a quoted key "sensor.field", e.g. "encoder.v" = "speed"')
+        if sensor not in sensors:
+            self.fail(parts, f"unknown sensor {sensor!r} (configured: {', '.join(sensors) or 'none'})")
+        sensor_type = SENSOR_TYPES[sensors[sensor].type]
+        if field not in sensor_type.fields:
+            self.fail(parts, f"field {field!r} is not a field of {sensor_type.name} "
+                             f"(fields: {', '.join(sensor_type.fields)})")
+
+    def scales(self, values: dict, parts: tuple) -> MappingProxyType:
+        """``scale``: keys of ``columns`` -> finite, non-zero multiplier."""
+        scales = {}
+        for key in sorted(values["scale"]):
+            entry = parts + (key,)
+            if key not in values["columns"]:
+                self.fail(entry, f"not a key of {key_path(parts[:-1] + ('columns',))}")
+            scales[key] = self.number(values["scale"][key], entry, None)
+            if scales[key] == 0:
+                self.fail(entry, "must not be 0")
+        return MappingProxyType(scales)

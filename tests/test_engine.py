@@ -1,0 +1,175 @@
+"""Replay loop: sequential equals joint update, gating, ledger reasons, output times, ordering."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from kalnav_cli.core.ekf import predict, scalar_update
+from kalnav_cli.core.state import N_STATES, V, WZ, X, Y, YAW
+from kalnav_cli.models.dispatch import MAX_PARAMS, sensor_parameters
+from kalnav_cli.models.registry import SENSOR_TYPES
+from kalnav_cli.replay import records
+from kalnav_cli.replay.engine import run_filter
+from kalnav_cli.replay.events import event_order, sensor_ranks
+
+GPS = SENSOR_TYPES["gps"]
+STEER = SENSOR_TYPES["steering"]
+ENC = SENSOR_TYPES["encoder"]
+
+
+def sensor_table(specs):
+    """specs: list of (type name, params dict, gate probability or None)."""
+    n = len(specs)
+    code = np.array([SENSOR_TYPES[t].code for t, _, _ in specs])
+    dim = np.array([SENSOR_TYPES[t].dim for t, _, _ in specs])
+    params = np.zeros((n, MAX_PARAMS))
+    angle = np.zeros((n, 3), dtype=bool)
+    gate = np.full((n, 4), np.inf)
+    for i, (t, p, prob) in enumerate(specs):
+        params[i] = sensor_parameters(t, p, 2.7)
+        angle[i, : SENSOR_TYPES[t].dim] = SENSOR_TYPES[t].angle_fields
+        if prob is not None:
+            gate[i, 1:] = chi2.ppf(prob, [1, 2, 3])
+    return code, dim, params, angle, gate
+
+
+def run(events, specs, x0=None, P0=None, q=None, predict_step=0.1, output_step=0.1, skip=None):
+    t = np.array([e[0] for e in events], dtype=float)
+    s = np.array([e[1] for e in events])
+    z = np.full((len(events), 3), np.nan)
+    sig = np.full((len(events), 3), np.nan)
+    for i, e in enumerate(events):
+        z[i, : len(e[2])] = e[2]
+        sig[i, : len(e[3])] = e[3]
+    code, dim, params, angle, gate = sensor_table(specs)
+    n_rows = sum(max(int(np.sum(~np.isnan(zz[: dim[ss]]))), 0) or dim[ss] for zz, ss in zip(z, s))
+    return run_filter(
+        t, s, z, sig, np.zeros(len(events), dtype=np.int64) if skip is None else skip,
+        code, dim, params, angle, gate,
+        np.zeros(N_STATES) if x0 is None else x0,
+        np.eye(N_STATES) if P0 is None else P0,
+        predict_step, output_step, np.zeros(N_STATES) if q is None else q, n_rows,
+    )
+
+
+GPS_NO_ARM = ("gps", {"sigma_m": (1.0, 2.0, 3.0), "lever_arm_body_m": (0, 0, 0)}, None)
+
+
+def test_sequential_scalar_updates_equal_joint_update_on_linear_case():
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(N_STATES, N_STATES))
+    P0 = A @ A.T + np.eye(N_STATES)
+    x0 = np.array([1.0, 2.0, 3.0, 4.0, 0.1, 0.2, 0.3, 0.05])
+    z = np.array([2.5, 0.5, 4.0])
+    sig = np.array([1.0, 2.0, 3.0])
+    out = run([(0.0, 0, z, sig)], [GPS_NO_ARM], x0=x0, P0=P0)
+    # joint update: H = [I_3 0], S = H P H^T + R
+    H = np.zeros((3, N_STATES))
+    H[:, :3] = np.eye(3)
+    R = np.diag(sig**2)
+    S = H @ P0 @ H.T + R
+    K = P0 @ H.T @ np.linalg.inv(S)
+    nu = z - x0[:3]
+    x_joint = x0 + K @ nu
+    P_joint = (np.eye(N_STATES) - K @ H) @ P0
+    np.testing.assert_allclose(out["final_x"], x_joint, atol=1e-12)
+    np.testing.assert_allclose(out["final_P"], P_joint, atol=1e-12)
+    # the gate statistic is the joint NIS
+    assert out["ledger_nis"][0] == pytest.approx(nu @ np.linalg.solve(S, nu), rel=1e-12)
+    assert list(out["ledger_dof"]) == [3, 3, 3]
+    # the ledger reports the marginal prior innovation and its sigma
+    np.testing.assert_allclose(out["ledger_innovation"], nu)
+    np.testing.assert_allclose(out["ledger_innovation_sigma"], np.sqrt(np.diag(S)))
+
+
+def test_joseph_form_equals_short_form_for_optimal_gain():
+    rng = np.random.default_rng(5)
+    A = rng.normal(size=(N_STATES, N_STATES))
+    P = A @ A.T + np.eye(N_STATES)
+    H = rng.normal(size=N_STATES)
+    x, P_j, S = scalar_update(np.zeros(N_STATES), P, H, 0.7, 0.3)
+    K = P @ H / S
+    np.testing.assert_allclose(P_j, P - np.outer(K, H @ P), atol=1e-12)
+    np.testing.assert_allclose(x, K * 0.7, atol=1e-15)
+
+
+def test_gate_rejects_whole_reading_and_leaves_state_untouched():
+    specs = [("gps", {"sigma_m": (1.0, 1.0, 1.0), "lever_arm_body_m": (0, 0, 0)}, 0.997)]
+    P0 = np.eye(N_STATES)
+    out = run([(0.0, 0, [0.5, 100.0, 0.0], [1, 1, 1])], specs, P0=P0)
+    assert list(out["ledger_reason"]) == [records.GATED] * 3
+    assert not out["ledger_accepted"].any()
+    np.testing.assert_array_equal(out["final_x"], np.zeros(N_STATES))
+    assert out["ledger_gate"][0] == pytest.approx(chi2.ppf(0.997, 3))
+    ok = run([(0.0, 0, [0.5, 1.0, 0.0], [1, 1, 1])], specs, P0=P0)
+    assert list(ok["ledger_reason"]) == [records.ACCEPTED] * 3
+
+
+def test_absent_components_get_no_row_and_empty_readings_are_missing():
+    ahrs = ("ahrs", {"sigma_deg": 0.5, "yaw_sigma_factor": 3.0}, None)
+    out = run([(0.0, 0, [0.01, np.nan, np.nan], [0.01]), (0.1, 0, [np.nan, np.nan, np.nan], [])], [ahrs])
+    assert list(out["ledger_component"]) == [0, 0, 1, 2]
+    assert list(out["ledger_reason"]) == [records.ACCEPTED] + [records.MISSING] * 3
+    assert out["ledger_dof"][0] == 1
+
+
+def test_steering_discarded_at_low_speed_and_not_finite_reading_recorded():
+    specs = [
+        ("steering", {"sigma_deg": 0.5, "steering_ratio": 1.0, "min_speed_mps": 0.3}, None),
+        ("encoder", {"sigma_min_mps": 0.02, "scale_factor": 0.01}, None),
+    ]
+    out = run([(0.0, 0, [0.1], [0.01]), (0.1, 1, [np.inf], [0.02])], specs)
+    assert list(out["ledger_reason"]) == [records.LOW_SPEED, records.NOT_FINITE]
+    assert np.isnan(out["ledger_predicted"]).all()
+    x0 = np.zeros(N_STATES)
+    x0[V] = 5.0
+    moving = run([(0.0, 0, [0.1], [0.01])], specs, x0=x0)
+    assert list(moving["ledger_reason"]) == [records.ACCEPTED]
+    assert moving["final_x"][WZ] > 0.01  # a left steer angle pulls the yaw rate positive
+
+
+def test_skipped_readings_are_ledgered_and_not_applied():
+    specs = [("encoder", {"sigma_min_mps": 0.02, "scale_factor": 0.01}, None)]
+    skip = np.array([records.DISABLED, records.DUPLICATE])
+    out = run([(0.0, 0, [3.0], [0.02]), (0.0, 0, [3.0], [0.02])], specs, skip=skip)
+    assert list(out["ledger_reason"]) == [records.DISABLED, records.DUPLICATE]
+    assert out["final_x"][V] == 0.0
+
+
+def test_output_times_and_ties_after_measurements():
+    """States are recorded every output step; a state at a measurement's time includes it."""
+    specs = [("encoder", {"sigma_min_mps": 0.02, "scale_factor": 0.01}, None)]
+    q = np.zeros(8)
+    q[V] = 1e4  # speed free to follow every reading
+    out = run([(0.0, 0, [1.0], [0.02]), (0.2, 0, [2.0], [0.02]), (0.45, 0, [2.0], [0.02])], specs, q=q, output_step=0.1)
+    np.testing.assert_allclose(out["state_t"], [0.0, 0.1, 0.2, 0.3, 0.4])
+    assert out["state_x"][0, V] == pytest.approx(1.0, abs=0.01)
+    assert out["state_x"][1, V] == pytest.approx(1.0, abs=0.01)
+    assert out["state_x"][2, V] == pytest.approx(2.0, abs=0.01)  # the t = 0.2 reading is in
+    assert out["final_t"] == 0.45
+
+
+def test_long_gap_is_propagated_in_substeps():
+    """A 10 s gap is crossed in 100 predict steps of 0.1 s, not one step of 10 s."""
+    specs = [("encoder", {"sigma_min_mps": 0.02, "scale_factor": 0.01}, None)]
+    x0 = np.array([0, 0, 0, 10.0, 0, 0, 0, 0.2])
+    P0 = np.eye(8) * 1e-2
+    q = np.full(8, 1e-3)
+    out = run([(0.0, 0, [np.inf], [1.0]), (10.0, 0, [np.inf], [1.0])], specs, x0=x0, P0=P0, q=q, output_step=10.0)
+    x, P = x0, P0
+    for _ in range(100):
+        x, P = predict(x, P, 0.1, q)
+    np.testing.assert_allclose(out["final_x"], x, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out["final_P"], P, rtol=1e-12, atol=1e-15)
+
+
+def test_event_order_is_time_then_type_priority_then_name_then_file_then_row():
+    codes = [SENSOR_TYPES["gps"].code, SENSOR_TYPES["encoder"].code, SENSOR_TYPES["encoder"].code]
+    rank = sensor_ranks(codes, ["gps", "enc_b", "enc_a"])
+    assert list(rank) == [2, 1, 0]
+    t = np.array([1.0, 1.0, 1.0, 0.5, 1.0])
+    srank = rank[[0, 1, 2, 0, 2]]
+    order = event_order(t, srank, np.array([0, 0, 0, 1, 1]), np.array([0, 1, 2, 0, 0]))
+    assert list(order) == [3, 2, 4, 1, 0]

@@ -50,8 +50,8 @@ def test_builtin_default_is_the_sample_vehicle():
     assert initial.attitude_deg == (0.0, 0.0, 0.0) and initial.sigma_attitude_deg == (3.0, 3.0, 5.0)
     assert initial.yaw_rate_degps == 0.0 and initial.sigma_yaw_rate_degps == 2.0
     noise = cfg.process_noise
-    assert (noise.a_max_mps2, noise.a_weights) == (3.0, (0.1, 1.0, 0.3))
-    assert (noise.omega_max_degps, noise.omega_weights, noise.tau_s) == (15.0, (0.3, 0.3, 1.0), 1.0)
+    assert (noise.a_max_mps2, noise.a_weights) == (1.0, (0.1, 1.0, 0.3))
+    assert (noise.omega_max_degps, noise.omega_weights, noise.tau_s) == (15.0, (0.07, 0.07, 0.25), 1.0)
     assert cfg.vehicle.wheelbase_m == 2.7
     assert list(cfg.sensors) == sorted(SENSOR_TYPES)
     assert all(sensor.type == name and sensor.enabled and sensor.gate and sensor.gate_probability == 0.997

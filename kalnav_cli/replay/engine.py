@@ -21,6 +21,9 @@ from kalnav_cli.core.state import N_STATES
 from kalnav_cli.models.dispatch import measure, usable
 from kalnav_cli.replay import records
 
+#: Events between two progress reports.
+PROGRESS_EVERY = 20000
+
 
 def predict_to(x, P, t, target, predict_step_s, q_body):
     """Predict from time ``t`` to ``target`` in equal sub-steps no longer than the predict step.
@@ -57,6 +60,7 @@ def run_filter(
     output_step_s,
     q_body,
     ledger_size,
+    progress=None,
 ):
     """Replay sorted events through the filter.
 
@@ -132,6 +136,8 @@ def run_filter(
     comps = np.empty(3, dtype=np.int64)
 
     for e in range(n_events):
+        if progress is not None and e % PROGRESS_EVERY == 0:
+            progress(e / n_events)
         t_e = event_t[e]
         # Record every output time strictly before this event (ties go after the measurements).
         while k_out < n_out and t0 + k_out * output_step_s < t_e:

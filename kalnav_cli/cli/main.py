@@ -1,0 +1,47 @@
+"""The ``kalnav`` command group: click only, thin over library functions.
+
+Exit status: 0 success, 1 a data, config or runtime error (one-line message naming the file,
+row or key), 2 a usage error (click's own).
+"""
+
+import sys
+import traceback
+
+import click
+
+from kalnav_cli import __version__
+from kalnav_cli.errors import KalnavError
+
+
+class KalnavGroup(click.Group):
+    """Maps :class:`KalnavError` to a one-line message and exit status 1."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except KalnavError as err:
+            if ctx.obj and ctx.obj.get("debug"):
+                traceback.print_exc()
+            click.echo(f"kalnav: error: {err}", err=True)
+            sys.exit(1)
+
+
+@click.group(cls=KalnavGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="kalnav")
+@click.option("--debug", is_flag=True, help="Show a traceback with errors.")
+@click.pass_context
+def cli(ctx, debug):
+    """Replay vehicle sensor logs through Kelly's navigation Kalman filter (CMU-RI-TR-94-19)."""
+    ctx.obj = {"debug": debug}
+
+
+def _register():
+    from kalnav_cli.cli.config_cmd import config
+    from kalnav_cli.cli.replay_cmd import replay
+    from kalnav_cli.cli.simulate_cmd import simulate
+
+    for command in (replay, config, simulate):
+        cli.add_command(command)
+
+
+_register()

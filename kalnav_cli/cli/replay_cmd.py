@@ -1,0 +1,49 @@
+"""``kalnav replay LOG... --out DIR``: pipeline.replay, then pipeline.write_outputs."""
+
+import sys
+
+import click
+
+from kalnav_cli.cli.options import config_option, force_option, format_option, out_option, set_option
+
+
+@click.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@config_option
+@set_option
+@out_option
+@force_option
+@format_option
+@click.option("--sort", is_flag=True, help="Sort each file's rows by time (stable) instead of failing.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress indicator and no result line.")
+def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet):
+    """Replay LOGS (CSV or Parquet) through the filter and write a run folder.
+
+    The folder gets states, covariance and residuals tables, summary.json, summary.md and
+    manifest.json. Events are processed in one total order: time, then sensor type priority,
+    then sensor name, then file position on the command line, then row.
+    """
+    from kalnav_cli.pipeline import replay as run_replay
+    from kalnav_cli.pipeline import write_outputs
+
+    show_progress = not quiet and sys.stderr.isatty()
+    progress = _progress_bar if show_progress else None
+    result = run_replay(
+        logs, config_path, overrides, sort=sort, command_line=["kalnav", *sys.argv[1:]], progress=progress
+    )
+    if show_progress:
+        click.echo("", err=True)
+    path = write_outputs(result, out_dir, fmt=fmt, force=force, input_paths=logs)
+    if not quiet:
+        s = result.summary
+        click.echo(
+            f"kalnav: {s['rows_read']} rows read; {s['measurement_components']} measurement components: "
+            f"{s['accepted']} accepted, {s['rejected']} rejected; "
+            f"{len(s['warnings'])} warning(s); wrote {path}"
+        )
+
+
+def _progress_bar(fraction):
+    width = 40
+    filled = int(round(fraction * width))
+    click.echo(f"\rreplaying [{'#' * filled}{'.' * (width - filled)}] {fraction * 100:5.1f}%", err=True, nl=False)

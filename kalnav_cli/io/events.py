@@ -1,0 +1,75 @@
+"""Events read from one input file, before the files are joined into a :class:`LogData`."""
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from kalnav_cli.models.registry import MAX_FIELDS
+
+
+@dataclass(frozen=True, eq=False)
+class FileEvents:
+    """The measurement events of one file, in the file's row order.
+
+    Attributes
+    ----------
+    t : numpy.ndarray, float64 (m,)
+        Event time, s.
+    sensor : numpy.ndarray, int32 (m,)
+        Index of the event's sensor in the caller's sensor order.
+    values : numpy.ndarray, float64 (m, MAX_FIELDS)
+        Column k = k-th field of the event's sensor (SI units, radians); NaN = absent.
+    sigmas : numpy.ndarray, float64 (m, MAX_FIELDS)
+        Per-event sigma override of each field (SI units); NaN = none.
+    row_index : numpy.ndarray, int64 (m,)
+        0-based data row of the file the event comes from.
+    row_t : numpy.ndarray, float64 (rows,)
+        Time of every data row of the file (rows without events included), s.
+    time_column : str
+        Name of the file's time column (for messages).
+    ignored : tuple of str
+        Columns of the file that were not read.
+    warnings : tuple of str
+        Messages about this file, each starting with its path.
+    """
+
+    t: np.ndarray
+    sensor: np.ndarray
+    values: np.ndarray
+    sigmas: np.ndarray
+    row_index: np.ndarray
+    row_t: np.ndarray
+    time_column: str
+    ignored: tuple
+    warnings: tuple
+
+    @classmethod
+    def empty(cls, time_column: str, warnings: tuple) -> "FileEvents":
+        """Events of a file that holds no rows at all."""
+        return cls(
+            t=np.zeros(0),
+            sensor=np.zeros(0, np.int32),
+            values=nan_block(0),
+            sigmas=nan_block(0),
+            row_index=np.zeros(0, np.int64),
+            row_t=np.zeros(0),
+            time_column=time_column,
+            ignored=(),
+            warnings=warnings,
+        )
+
+    def take(self, order: np.ndarray) -> "FileEvents":
+        """The same events in the order given by the index array ``order`` (m,)."""
+        return replace(
+            self,
+            t=self.t[order],
+            sensor=self.sensor[order],
+            values=self.values[order],
+            sigmas=self.sigmas[order],
+            row_index=self.row_index[order],
+        )
+
+
+def nan_block(n_rows: int) -> np.ndarray:
+    """An all-absent (NaN) value block, shape (n_rows, MAX_FIELDS)."""
+    return np.full((n_rows, MAX_FIELDS), np.nan)

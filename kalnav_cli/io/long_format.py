@@ -1,0 +1,137 @@
+"""Long-format logs: one row per measurement.
+
+Columns: ``t`` (s), ``sensor`` (a configured sensor name), the field columns
+(:data:`kalnav_cli.models.registry.ALL_FIELDS`, SI units and radians) and optional
+``sigma_<field>`` columns (per-row sigma override, SI units). A row fills only the fields of
+its sensor; every other field cell is empty. Other columns are ignored and reported.
+"""
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from kalnav_cli.errors import LogFormatError
+from kalnav_cli.io.events import FileEvents, nan_block
+from kalnav_cli.io.tables import Where, first_true, text_column, time_column, value_column
+from kalnav_cli.models.registry import ALL_FIELDS
+
+TIME_COLUMN = "t"
+SENSOR_COLUMN = "sensor"
+SIGMA_PREFIX = "sigma_"
+SIGMA_COLUMNS = tuple(SIGMA_PREFIX + field for field in ALL_FIELDS)
+KNOWN_COLUMNS = (TIME_COLUMN, SENSOR_COLUMN) + ALL_FIELDS + SIGMA_COLUMNS
+
+
+def read_long(table: pa.Table, where: Where, sensor_fields: dict) -> FileEvents:
+    """Events of a long-format table, one per row, in row order.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        The file's columns (see :func:`kalnav_cli.io.tables.load_table`).
+    where : Where
+        The file, for messages.
+    sensor_fields : dict
+        Sensor name -> tuple of its type's field names; the key order gives sensor indices.
+
+    Raises
+    ------
+    LogFormatError
+        Missing ``t``/``sensor`` column, bad time, unknown sensor, a field the row's sensor
+        does not have, a non-numeric or infinite value, or a sigma that is not > 0.
+    """
+    names = table.column_names
+    for required in (TIME_COLUMN, SENSOR_COLUMN):
+        if required not in names:
+            raise LogFormatError(
+                f"{where.path}: missing column {required!r} (columns in file: {', '.join(names)}); "
+                "a long-format log needs 't' and 'sensor', "
+                "and no inputs spec matches this file name"
+            )
+    t = time_column(table, TIME_COLUMN, where)
+    sensor = _sensor_index(table, where, tuple(sensor_fields))
+    slots = _slot_table(sensor_fields)
+    values = _gather(table, where, ALL_FIELDS, sensor, slots, sensor_fields)
+    sigmas = _gather(table, where, SIGMA_COLUMNS, sensor, slots, sensor_fields)
+    _require_positive(sigmas, where, sensor, sensor_fields)
+    ignored = tuple(name for name in names if name not in KNOWN_COLUMNS)
+    return FileEvents(
+        t=t,
+        sensor=sensor,
+        values=values,
+        sigmas=sigmas,
+        row_index=np.arange(len(t), dtype=np.int64),
+        row_t=t,
+        time_column=TIME_COLUMN,
+        ignored=ignored,
+        warnings=_empty_row_warnings(values, sensor, where, tuple(sensor_fields)),
+    )
+
+
+def _sensor_index(table: pa.Table, where: Where, sensor_names: tuple) -> np.ndarray:
+    """Index into ``sensor_names`` of each row's sensor, int32 (n,)."""
+    names = text_column(table, SENSOR_COLUMN, where)
+    known = pa.array(sensor_names, pa.string())
+    index = pc.fill_null(pc.index_in(names, value_set=known), -1).to_numpy().astype(np.int32)
+    row = first_true(index < 0)
+    if row is not None:
+        name = names[row].as_py()
+        problem = "no sensor name" if name is None else f"unknown sensor {name!r}"
+        known = ", ".join(sorted(sensor_names))
+        raise LogFormatError(f"{where.cell(row, SENSOR_COLUMN)}: {problem} (known: {known})")
+    return index
+
+
+def _slot_table(sensor_fields: dict) -> np.ndarray:
+    """Value slot of each (sensor, field of ALL_FIELDS), int (n_sensors, n_fields); -1 = none."""
+    slots = np.full((len(sensor_fields), len(ALL_FIELDS)), -1)
+    for sensor, fields in enumerate(sensor_fields.values()):
+        for slot, field in enumerate(fields):
+            slots[sensor, ALL_FIELDS.index(field)] = slot
+    return slots
+
+
+def _gather(table, where, columns, sensor, slots, sensor_fields) -> np.ndarray:
+    """Put the cells of ``columns`` (one per field of ALL_FIELDS) into each row's slots.
+
+    Returns float64 (n, MAX_FIELDS); NaN where the row's sensor field has no cell value.
+    """
+    block = nan_block(len(sensor))
+    for field_number, column in enumerate(columns):
+        if column not in table.column_names:
+            continue
+        cells = value_column(table, column, where)
+        present = ~np.isnan(cells)
+        row_slots = slots[sensor, field_number]
+        row = first_true(present & (row_slots < 0))
+        if row is not None:
+            name = tuple(sensor_fields)[sensor[row]]
+            raise LogFormatError(
+                f"{where.cell(row, column)}: sensor {name!r} has no field "
+                f"{ALL_FIELDS[field_number]!r} (its fields: {', '.join(sensor_fields[name])})"
+            )
+        rows = np.flatnonzero(present)
+        block[rows, row_slots[rows]] = cells[rows]
+    return block
+
+
+def _require_positive(sigmas: np.ndarray, where: Where, sensor: np.ndarray, sensor_fields: dict):
+    """Refuse a per-row sigma that is zero or negative (first row, then first field)."""
+    bad = np.argwhere(sigmas <= 0)
+    if bad.size:
+        row, slot = bad[0]
+        field = tuple(sensor_fields.values())[sensor[row]][slot]
+        raise LogFormatError(
+            f"{where.cell(row, SIGMA_PREFIX + field)}: sigma must be > 0, got {sigmas[row, slot]}"
+        )
+
+
+def _empty_row_warnings(values, sensor, where, sensor_names) -> tuple:
+    """One warning per sensor that has rows without any field value (kept, ledgered missing)."""
+    no_value = np.isnan(values).all(axis=1)
+    counts = np.bincount(sensor[no_value], minlength=len(sensor_names))
+    return tuple(
+        f"{where.path}: sensor {sensor_names[i]!r}: {counts[i]} row(s) without any field value "
+        "(kept; the replay ledgers them as missing)"
+        for i in np.flatnonzero(counts)
+    )

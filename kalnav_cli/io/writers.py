@@ -1,0 +1,244 @@
+"""Write run folders (tables and documents) atomically and byte-reproducibly; read tables back.
+
+A run folder holds one file per table (``<name>.parquet`` or ``<name>.csv``) and one per
+document (JSON or text). It is assembled in a hidden sibling folder and renamed into place,
+so a failure never leaves a partial folder. Identical inputs give identical bytes: tables are
+written by pyarrow with fixed options and no pandas metadata, JSON with a fixed layout.
+"""
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+
+from kalnav_cli.errors import LogFormatError, OutputError
+from kalnav_cli.io.tables import file_format
+
+#: File extension of each output table format.
+TABLE_EXTENSIONS = {"parquet": ".parquet", "csv": ".csv"}
+
+#: Fixed Parquet writer options (dictionary encoding is chosen per table: text columns only).
+PARQUET_OPTIONS = {
+    "version": "2.6",
+    "compression": "zstd",
+    "compression_level": 3,
+    "row_group_size": 1 << 20,
+    "data_page_version": "1.0",
+    "write_statistics": True,
+}
+
+
+def write_run(out_dir, tables: dict, documents: dict, fmt="parquet", force=False, input_paths=()):
+    """Write a run folder atomically.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The folder to create (its parents are created as needed).
+    tables : dict
+        Table name -> dict column name -> 1-D numpy array (float, int, bool) or list/array
+        of str; written as ``<name>.parquet`` or ``<name>.csv``.
+    documents : dict
+        File name -> dict (written as JSON: indent 2, keys in the given order, NaN/inf as
+        null, trailing newline) or str (written as UTF-8 text, unchanged).
+    fmt : str
+        ``"parquet"`` or ``"csv"``, for every table.
+    force : bool
+        Replace an existing non-empty folder (removed only once the new one is in place).
+    input_paths : sequence of str or Path
+        Input files; writing is refused when one of them is ``out_dir`` or inside it.
+
+    Returns
+    -------
+    Path
+        ``out_dir``.
+
+    Raises
+    ------
+    OutputError
+        Existing non-empty folder without ``force``, ``out_dir`` is a file or holds an input,
+        a bad table/document name or column, or a write failure (nothing is left behind).
+    """
+    out_dir = Path(out_dir)
+    extension = _extension(fmt)
+    _check_target(out_dir, force, input_paths)
+    _check_names(tables, documents, extension)
+    target = out_dir.resolve()
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
+        # mkdtemp makes the folder private (0700); a run folder gets the usual umask permissions
+        staging.chmod(0o777 & ~_current_umask())
+    except OSError as exc:
+        raise OutputError(f"{out_dir}: cannot create: {exc}") from None
+    try:
+        for name, columns in tables.items():
+            write_table(staging / f"{name}{extension}", columns, fmt)
+        for name, document in documents.items():
+            (staging / name).write_bytes(_document_bytes(name, document))
+        _swap_in(staging, target)
+    except OSError as exc:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise OutputError(f"{out_dir}: cannot write: {exc}") from None
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return out_dir
+
+
+def _current_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _extension(fmt: str) -> str:
+    if fmt not in TABLE_EXTENSIONS:
+        supported = ", ".join(TABLE_EXTENSIONS)
+        raise OutputError(f"unknown table format {fmt!r} (supported: {supported})")
+    return TABLE_EXTENSIONS[fmt]
+
+
+def _check_target(out_dir: Path, force: bool, input_paths):
+    """Refuse a target that holds an input, is a file, or is a non-empty folder without force."""
+    target = out_dir.resolve()
+    for input_path in input_paths:
+        source = Path(input_path).resolve()
+        if source == target or target in source.parents:
+            raise OutputError(
+                f"{out_dir}: holds the input {input_path}; refusing to write over inputs"
+            )
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"{out_dir}: exists and is not a folder")
+    if out_dir.is_dir() and not force and any(out_dir.iterdir()):
+        raise OutputError(f"{out_dir}: folder exists and is not empty (use --force to replace it)")
+
+
+def _check_names(tables: dict, documents: dict, extension: str):
+    """Every output file name must be a plain name, used once."""
+    names = [f"{name}{extension}" for name in tables] + list(documents)
+    for i, name in enumerate(names):
+        if not name or Path(name).name != name or name in (".", ".."):
+            raise OutputError(f"output file name {name!r} is not a plain file name")
+        if name in names[:i]:
+            raise OutputError(f"output file name {name!r} is used twice")
+
+
+def _swap_in(staging: Path, target: Path):
+    """Rename ``staging`` to ``target``; an existing ``target`` is removed only afterwards."""
+    if not target.exists():
+        os.rename(staging, target)
+        return
+    old = staging.with_name(staging.name.replace(".tmp-", ".old-", 1))
+    os.rename(target, old)
+    try:
+        os.rename(staging, target)
+    except OSError:
+        os.rename(old, target)
+        raise
+    shutil.rmtree(old)
+
+
+def _document_bytes(name: str, document) -> bytes:
+    """UTF-8 bytes of a text document, or of a dict as JSON (indent 2, NaN/inf -> null)."""
+    if isinstance(document, str):
+        return document.encode("utf-8")
+    if not isinstance(document, dict):
+        kind = type(document).__name__
+        raise OutputError(f"document {name!r}: expected a dict or str, got {kind}")
+    try:
+        text = json.dumps(_jsonable(document), indent=2, ensure_ascii=False, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise OutputError(f"document {name!r}: cannot write as JSON: {exc}") from None
+    return (text + "\n").encode("utf-8")
+
+
+def _jsonable(value):
+    """``value`` with numpy scalars/arrays as Python values and non-finite floats as None."""
+    if isinstance(value, dict):
+        return {key: _jsonable(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_jsonable(item) for item in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_table(path, columns: dict, fmt: str):
+    """Write one table as Parquet or CSV.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write.
+    columns : dict
+        Column name -> 1-D numpy array (float, int, bool) or list/array of str, all of one
+        length; the dict order is the column order.
+    fmt : str
+        ``"parquet"`` (zstd, fixed options, dictionary encoding for text columns only) or
+        ``"csv"`` (header row, floats in shortest round-trip form, NaN as ``nan``).
+
+    Raises
+    ------
+    OutputError
+        Unknown format, a column of unsupported type or shape, or unequal column lengths.
+    """
+    _extension(fmt)
+    arrays = {name: _arrow_column(path, name, values) for name, values in columns.items()}
+    lengths = {name: len(array) for name, array in arrays.items()}
+    if len(set(lengths.values())) > 1:
+        listed = ", ".join(f"{name}: {length}" for name, length in lengths.items())
+        raise OutputError(f"{path}: columns differ in length ({listed})")
+    table = pa.table(arrays)
+    if fmt == "csv":
+        pacsv.write_csv(table, str(path))
+        return
+    text = [name for name, array in arrays.items() if pa.types.is_string(array.type)]
+    pq.write_table(table, str(path), use_dictionary=text, **PARQUET_OPTIONS)
+
+
+def _arrow_column(path, name: str, values) -> pa.Array:
+    """One output column as a pyarrow array (numbers and bools as they are, text as string)."""
+    where = f"{path}: column {name!r}"
+    if isinstance(values, np.ndarray) and values.dtype.kind in "fiub":
+        if values.ndim != 1:
+            raise OutputError(f"{where}: expected a 1-D array, got shape {values.shape}")
+        return pa.array(values)
+    if isinstance(values, (list, tuple, np.ndarray)):
+        try:
+            return pa.array(values, type=pa.string())
+        except (pa.ArrowInvalid, pa.ArrowTypeError):
+            pass
+    kind = values.dtype if isinstance(values, np.ndarray) else type(values).__name__
+    raise OutputError(f"{where}: unsupported column type {kind} (expected numbers, bools or str)")
+
+
+def read_table(path):
+    """Read an output table (``.parquet``/``.pq`` or ``.csv`` by extension) as a DataFrame.
+
+    CSV cells are typed by inference: an empty cell is null, ``nan`` is NaN.
+
+    Raises
+    ------
+    LogFormatError
+        Unknown extension, or a file that cannot be read.
+    """
+    path = Path(path)
+    fmt = file_format(path)
+    try:
+        if fmt == "parquet":
+            table = pq.read_table(path)
+        else:
+            table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(null_values=[""]))
+    except (pa.ArrowException, OSError) as exc:
+        raise LogFormatError(f"{path}: cannot read: {exc}") from None
+    return table.to_pandas()

@@ -1,0 +1,177 @@
+"""Run summary: per-sensor acceptance, innovation statistics and NIS against its chi-square band.
+
+Built from the loop's output arrays and the ledger table (numpy/scipy only); rendered as
+``summary.json`` (SI units, radians) and ``summary.md`` (angles in degrees).
+"""
+
+import math
+
+import numpy as np
+from scipy.stats import chi2
+
+from kalnav_cli.core.state import IS_ANGLE, STATE_NAMES, STATE_UNITS
+from kalnav_cli.replay import records
+
+_DEG = math.degrees(1.0)
+
+#: Unit and scale from SI of each measurement field as shown in summary.md.
+FIELD_DISPLAY = {
+    "v": ("m/s", 1.0),
+    "steer": ("deg", _DEG),
+    "wz": ("deg/s", _DEG),
+    "yaw": ("deg", _DEG),
+    "pitch": ("deg", _DEG),
+    "roll": ("deg", _DEG),
+    "x": ("m", 1.0),
+    "y": ("m", 1.0),
+    "z": ("m", 1.0),
+}
+
+#: Two-sided probability of the NIS band reported for each sensor.
+NIS_BAND_PROBABILITY = 0.95
+
+
+def nis_band(total_dof: int, n_readings: int, probability: float = NIS_BAND_PROBABILITY):
+    """Band of the mean NIS of ``n_readings`` consistent readings with ``total_dof`` in all.
+
+    The sum of the NIS is chi-square with ``total_dof`` degrees of freedom, so the mean lies in
+    ``chi2.ppf([a, 1 - a], total_dof) / n_readings`` with ``a = (1 - probability) / 2``.
+    """
+    a = (1.0 - probability) / 2.0
+    lo, hi = chi2.ppf([a, 1.0 - a], total_dof)
+    return [float(lo / n_readings), float(hi / n_readings)]
+
+
+def _sensor_summary(index, name, type_name, enabled, res, out, n_rows):
+    mine = res["sensor"] == name
+    reasons = res["reason"][mine]
+    accepted = res["accepted"][mine]
+    summary = {
+        "type": type_name,
+        "enabled": bool(enabled),
+        "rows": int(n_rows),
+        "components": int(mine.sum()),
+        "accepted": int(accepted.sum()),
+        "rejected": {r: int(np.sum(reasons == r)) for r in records.REASON_NAMES[1:] if np.any(reasons == r)},
+        "fields": {},
+    }
+    innov = res["innovation"][mine]
+    fields = res["field"][mine]
+    for field in dict.fromkeys(fields):
+        use = accepted & (fields == field)
+        values = innov[use]
+        summary["fields"][field] = {
+            "accepted": int(use.sum()),
+            "innovation_mean": float(values.mean()) if values.size else None,
+            "innovation_rms": float(math.sqrt(np.mean(values**2))) if values.size else None,
+        }
+    # one NIS per accepted reading (the ledger repeats it on each component of the reading)
+    events = out["ledger_event"][mine]
+    first = np.ones(events.size, dtype=bool)
+    first[1:] = events[1:] != events[:-1]
+    reading = first & accepted
+    n_readings = int(reading.sum())
+    summary["readings_accepted"] = n_readings
+    if n_readings:
+        nis = res["nis"][mine][reading]
+        dof = res["dof"][mine][reading]
+        band = nis_band(int(dof.sum()), n_readings)
+        mean_nis = float(nis.mean())
+        summary["mean_nis"] = mean_nis
+        summary["mean_dof"] = float(dof.mean())
+        summary["nis_band_95"] = band
+        summary["nis_in_band"] = bool(band[0] <= mean_nis <= band[1])
+    else:
+        summary["mean_nis"] = summary["mean_dof"] = summary["nis_band_95"] = summary["nis_in_band"] = None
+    return summary
+
+
+def build_summary(tables, out, log, sensors, config):
+    """Summary document of a run (see module docstring); deterministic, JSON-serialisable."""
+    res = tables["residuals"]
+    states = tables["states"]
+    position = np.column_stack([states["x"], states["y"], states["z"]])
+    distance = float(np.sum(np.linalg.norm(np.diff(position, axis=0), axis=1))) if len(position) > 1 else 0.0
+    rows_per_sensor = np.bincount(
+        np.array([sensors.names.index(n) for n in log.sensor_names], dtype=np.int64)[log.sensor]
+        if log.t.size
+        else np.zeros(0, dtype=np.int64),
+        minlength=len(sensors.names),
+    )
+    warnings = list(log.warnings)
+    for name, enabled in zip(sensors.names, sensors.enabled):
+        if not enabled:
+            warnings.append(f"sensor '{name}' is disabled in the config; its readings are ledgered, not applied")
+    final_sigma = np.sqrt(np.clip(np.diag(out["final_P"]), 0.0, None))
+    accepted = int(res["accepted"].sum())
+    return {
+        "t_start_s": float(log.t.min()),
+        "t_end_s": float(out["final_t"]),
+        "duration_s": float(out["final_t"] - log.t.min()),
+        "distance_m": distance,
+        "rows_read": int(log.t.size),
+        "state_rows": int(states["t"].size),
+        "measurement_components": int(res["t"].size),
+        "accepted": accepted,
+        "rejected": int(res["t"].size - accepted),
+        "duplicates": int(log.n_duplicates),
+        "sorted_rows_moved": int(log.n_sorted_moved),
+        "silent_sensors": list(log.silent_sensors),
+        "final_state": {n: float(v) for n, v in zip(STATE_NAMES, out["final_x"])},
+        "final_sigma": {n: float(v) for n, v in zip(STATE_NAMES, final_sigma)},
+        "sensors": {
+            name: _sensor_summary(i, name, type_name, enabled, res, out, rows_per_sensor[i])
+            for i, (name, type_name, enabled) in enumerate(zip(sensors.names, sensors.types, sensors.enabled))
+        },
+        "warnings": warnings,
+    }
+
+
+def _fmt(value, digits=3):
+    if value is None:
+        return "-"
+    return f"{value:.{digits}g}" if abs(value) < 1e-3 or abs(value) >= 1e5 else f"{value:.{digits}f}"
+
+
+def summary_markdown(summary) -> str:
+    """Render the summary as Markdown (angles in degrees)."""
+    lines = [
+        "# kalnav replay summary",
+        "",
+        f"- duration: {summary['duration_s']:.1f} s ({summary['t_start_s']:.3f} to {summary['t_end_s']:.3f} s)",
+        f"- distance travelled (estimated): {summary['distance_m']:.1f} m",
+        f"- rows read: {summary['rows_read']}; measurement components: {summary['measurement_components']} "
+        f"({summary['accepted']} accepted, {summary['rejected']} rejected)",
+        f"- duplicates: {summary['duplicates']}; rows moved by --sort: {summary['sorted_rows_moved']}",
+        "",
+        "## Sensors",
+        "",
+        "| sensor | type | rows | accepted | rejected (reason: count) | mean NIS | 95% band | in band |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name, s in summary["sensors"].items():
+        rejected = ", ".join(f"{r}: {n}" for r, n in s["rejected"].items()) or "-"
+        band = "-" if s["nis_band_95"] is None else f"{s['nis_band_95'][0]:.2f} to {s['nis_band_95'][1]:.2f}"
+        in_band = "-" if s["nis_in_band"] is None else ("yes" if s["nis_in_band"] else "**no**")
+        mean = "-" if s["mean_nis"] is None else f"{s['mean_nis']:.2f} (dof {s['mean_dof']:.2f})"
+        lines.append(
+            f"| {name} | {s['type']}{'' if s['enabled'] else ' (disabled)'} | {s['rows']} | {s['accepted']} | "
+            f"{rejected} | {mean} | {band} | {in_band} |"
+        )
+    lines += ["", "## Innovations (accepted readings)", "", "| sensor | field | mean | RMS | unit |", "| --- | --- | --- | --- | --- |"]
+    for name, s in summary["sensors"].items():
+        for field, f in s["fields"].items():
+            unit, scale = FIELD_DISPLAY[field]
+            mean = None if f["innovation_mean"] is None else f["innovation_mean"] * scale
+            rms = None if f["innovation_rms"] is None else f["innovation_rms"] * scale
+            lines.append(f"| {name} | {field} | {_fmt(mean)} | {_fmt(rms)} | {unit} |")
+    lines += ["", "## Final state", "", "| state | value | sigma | unit |", "| --- | --- | --- | --- |"]
+    for name, unit, is_angle in zip(STATE_NAMES, STATE_UNITS, IS_ANGLE):
+        scale = _DEG if is_angle or name == "wz" else 1.0
+        shown_unit = {"rad": "deg", "rad/s": "deg/s"}.get(unit, unit)
+        lines.append(
+            f"| {name} | {_fmt(summary['final_state'][name] * scale)} | {_fmt(summary['final_sigma'][name] * scale)} | {shown_unit} |"
+        )
+    lines += ["", "## Warnings", ""]
+    lines += [f"- {w}" for w in summary["warnings"]] or ["- none"]
+    return "\n".join(lines) + "\n"

@@ -22,6 +22,7 @@ RULES = {
         "numpy", "scipy", "kalnav_cli", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.models",
         "kalnav_cli.replay", "kalnav_cli.io", "kalnav_cli.errors", "kalnav_cli.summary",
     },
+    "truth.py": {"numpy", "kalnav_cli.core"},
     "errors.py": set(),
     "__init__.py": {"kalnav_cli.pipeline"},
     "__main__.py": {"kalnav_cli.cli"},

@@ -55,10 +55,15 @@ def layer_files():
         yield key, path
 
 
+#: The compiler of the replay loop is imported in one place only.
+NUMBA_HOME = PACKAGE / "core" / "jit.py"
+
+
 @pytest.mark.parametrize("key,path", list(layer_files()), ids=lambda v: str(v).split("kalnav_cli/")[-1])
 def test_module_imports_follow_layer_rules(key, path):
     assert key in RULES, f"{path}: no layer rule for {key}"
-    bad = [name for name in imports_of(path) if not allowed(name, RULES[key])]
+    rule = RULES[key] | ({"numba"} if path == NUMBA_HOME else set())
+    bad = [name for name in imports_of(path) if not allowed(name, rule)]
     assert not bad, f"{path.relative_to(PACKAGE)} imports {bad}"
 
 

@@ -8,11 +8,18 @@ from numdiff import central_jacobian
 from scipy.integrate import solve_ivp
 
 from kalnav_cli.core.angles import wrap
-from kalnav_cli.core.ekf import predict
+from kalnav_cli.core.ekf import predict as predict_in_place
 from kalnav_cli.core.kinematics import propagate_exact, state_derivative, system_jacobian
 from kalnav_cli.core.process_noise import body_noise_density, discrete_process_noise, noise_input_matrix
 from kalnav_cli.core.rotation import euler_from_rotation, euler_rate_matrix, rotation_nav_body
 from kalnav_cli.core.state import IS_ANGLE, PITCH, ROLL, V, WZ, X, Y, YAW
+
+
+def predict(x, P, dt, q):
+    """Functional form of the in-place predict: returns the predicted (x, P)."""
+    x, P = x.copy(), P.copy()
+    predict_in_place(x, P, dt, q)
+    return x, P
 
 
 def random_states(n, seed=0, max_pitch_deg=80.0):
@@ -82,12 +89,29 @@ def test_exact_arc_beats_euler_on_a_turn():
     assert 1.0 < np.hypot(*(euler[X:Y + 1] - sol[X:Y + 1])) < 1.5
 
 
-def test_noise_input_matrix_blocks():
+def test_noise_input_matrix_blocks_and_blockwise_q():
     x = random_states(1, seed=3)[0]
     G = noise_input_matrix(x)
     np.testing.assert_allclose(G[0:3, 0:3], rotation_nav_body(x[PITCH], x[ROLL], x[YAW]))
     np.testing.assert_allclose(G[4:7, 4:7], euler_rate_matrix(x[PITCH], x[ROLL]))
     assert G[V, V] == 1 and G[WZ, WZ] == 1
+    q = np.arange(1.0, 9.0)
+    # the block-by-block sum equals Gamma diag(q dt) Gamma^T
+    np.testing.assert_allclose(discrete_process_noise(x, q, 0.1), G @ np.diag(q * 0.1) @ G.T, rtol=1e-12, atol=1e-15)
+
+
+def test_predict_covariance_equals_dense_phi_form():
+    """The sparse products give Phi P Phi^T + Q with Phi = I + F dt."""
+    rng = np.random.default_rng(8)
+    A = rng.normal(size=(8, 8))
+    P = A @ A.T
+    q = np.abs(rng.normal(size=8))
+    for x in random_states(6, seed=9):
+        Phi = np.eye(8) + system_jacobian(x) * 0.05
+        expected = Phi @ P @ Phi.T + discrete_process_noise(x, q, 0.05)
+        _, P_pred = predict(x, P, 0.05, q)
+        np.testing.assert_allclose(P_pred, expected, rtol=1e-10, atol=1e-12)
+        assert np.array_equal(P_pred, P_pred.T)
 
 
 def test_body_noise_density_reproduces_kelly_sigmas_at_nominal_step():

@@ -84,14 +84,18 @@ def test_sequential_scalar_updates_equal_joint_update_on_linear_case():
     np.testing.assert_allclose(out["ledger_innovation_sigma"], np.sqrt(np.diag(S)))
 
 
-def test_joseph_form_equals_short_form_for_optimal_gain():
+def test_short_form_update_equals_joseph_form_for_optimal_gain():
     rng = np.random.default_rng(5)
     A = rng.normal(size=(N_STATES, N_STATES))
     P = A @ A.T + np.eye(N_STATES)
     H = rng.normal(size=N_STATES)
-    x, P_j, S = scalar_update(np.zeros(N_STATES), P, H, 0.7, 0.3)
+    x, P_short = np.zeros(N_STATES), P.copy()
+    S = scalar_update(x, P_short, H, 0.7, 0.3, np.empty(N_STATES))
     K = P @ H / S
-    np.testing.assert_allclose(P_j, P - np.outer(K, H @ P), atol=1e-12)
+    A_ = np.eye(N_STATES) - np.outer(K, H)
+    P_joseph = A_ @ P @ A_.T + 0.3 * np.outer(K, K)
+    np.testing.assert_allclose(P_short, P_joseph, rtol=1e-10, atol=1e-10)
+    assert np.array_equal(P_short, P_short.T)
     np.testing.assert_allclose(x, K * 0.7, atol=1e-15)
 
 
@@ -158,9 +162,9 @@ def test_long_gap_is_propagated_in_substeps():
     P0 = np.eye(8) * 1e-2
     q = np.full(8, 1e-3)
     out = run([(0.0, 0, [np.inf], [1.0]), (10.0, 0, [np.inf], [1.0])], specs, x0=x0, P0=P0, q=q, output_step=10.0)
-    x, P = x0, P0
+    x, P = x0.copy(), P0.copy()
     for _ in range(100):
-        x, P = predict(x, P, 0.1, q)
+        predict(x, P, 0.1, q)
     np.testing.assert_allclose(out["final_x"], x, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(out["final_P"], P, rtol=1e-12, atol=1e-15)
 

@@ -31,10 +31,17 @@ def test_every_registered_type_has_a_model_and_example():
     assert set(MODEL_MODULES) == set(SENSOR_TYPES) == set(EXAMPLE_PARAMS)
 
 
+def measured(code, component, x, params):
+    """``(h, H)`` of one component."""
+    H = np.empty(8)
+    h = measure(code, component, x, params, H)
+    return h, H
+
+
 def model_vector(type_name, params):
     code = SENSOR_TYPES[type_name].code
     dim = SENSOR_TYPES[type_name].dim
-    return lambda x: np.array([measure(code, c, x, params)[0] for c in range(dim)])
+    return lambda x: np.array([measured(code, c, x, params)[0] for c in range(dim)])
 
 
 @pytest.mark.parametrize("type_name", sorted(SENSOR_TYPES))
@@ -46,7 +53,7 @@ def test_measurement_jacobian_matches_central_differences(type_name, x):
         x = x.copy()
         x[V] = 5.0
     numeric = central_jacobian(model_vector(type_name, params), x, step=1e-6, angle_output=st.angle_fields)
-    analytic = np.array([measure(st.code, c, x, params)[1] for c in range(st.dim)])
+    analytic = np.array([measured(st.code, c, x, params)[1] for c in range(st.dim)])
     scale = max(1.0, np.abs(numeric).max())
     assert np.abs(analytic - numeric).max() < 1e-6 * scale, type_name
 
@@ -55,10 +62,10 @@ def test_gps_lever_arm_known_value():
     """Heading west (yaw +90 deg), antenna 1 m forward, 1.5 m up: the fix is 1 m west of r."""
     params = sensor_parameters("gps", {"sigma_m": (1, 1, 1), "lever_arm_body_m": (0, 1.0, 1.5)}, WHEELBASE_M)
     x = np.array([10.0, 20.0, 5.0, 3.0, 0, 0, math.pi / 2, 0])
-    h = [measure(SENSOR_TYPES["gps"].code, c, x, params)[0] for c in range(3)]
+    h = [measured(SENSOR_TYPES["gps"].code, c, x, params)[0] for c in range(3)]
     np.testing.assert_allclose(h, [9.0, 20.0, 6.5], atol=1e-12)
     # d h_x / d yaw: turning the antenna arm (pointing west) counter-clockwise moves it south
-    H_x = measure(SENSOR_TYPES["gps"].code, 1, x, params)[1]
+    H_x = measured(SENSOR_TYPES["gps"].code, 1, x, params)[1]
     assert H_x[YAW] == pytest.approx(-1.0) and H_x[1] == 1.0
 
 
@@ -114,7 +121,7 @@ def test_angle_innovation_wraps_across_pi():
     x = np.zeros(8)
     x[YAW] = math.radians(179)
     params = sensor_parameters("ahrs", EXAMPLE_PARAMS["ahrs"], WHEELBASE_M)
-    h, _ = measure(SENSOR_TYPES["ahrs"].code, 2, x, params)
+    h, _ = measured(SENSOR_TYPES["ahrs"].code, 2, x, params)
     assert math.degrees(wrap(math.radians(-179) - h)) == pytest.approx(2.0)
 
 

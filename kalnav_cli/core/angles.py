@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 
+from kalnav_cli.core.jit import jit
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -25,6 +27,7 @@ def wrap(angle_rad):
     return np.mod(angle_rad + math.pi, TWO_PI) - math.pi
 
 
-def wrap_scalar(angle_rad: float) -> float:
+@jit
+def wrap_scalar(angle_rad):
     """Scalar form of :func:`wrap` for the replay loop (plain float in, plain float out)."""
     return (angle_rad + math.pi) % TWO_PI - math.pi

@@ -1,6 +1,7 @@
-"""EKF steps: prediction and the sequential scalar update in Joseph form (SPEC 2, 11.1-11.3).
+"""EKF steps: prediction and the sequential scalar update (SPEC 2, 11.1-11.3).
 
-Plain functions over NumPy arrays and floats, so the replay loop can be compiled as a whole.
+Plain in-place functions over NumPy arrays and floats, compiled with the replay loop. Products
+with F and H skip their zero entries: F has 16 non-zeros of 64, a measurement row one to four.
 """
 
 import math
@@ -8,91 +9,130 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
+from kalnav_cli.core.jit import jit
 from kalnav_cli.core.kinematics import propagate_exact, system_jacobian
-from kalnav_cli.core.process_noise import discrete_process_noise
+from kalnav_cli.core.process_noise import add_process_noise
 from kalnav_cli.core.state import N_STATES, PITCH, ROLL, YAW
 
 
-def predict(x: np.ndarray, P: np.ndarray, dt: float, q_body: np.ndarray):
-    """Predict state and covariance over ``dt`` seconds.
+@jit
+def _sparse_product(A, M, out):
+    """``out = A @ M`` for (8, 8) arrays, skipping the zero entries of ``A``."""
+    for i in range(N_STATES):
+        for c in range(N_STATES):
+            out[i, c] = 0.0
+        for k in range(N_STATES):
+            a = A[i, k]
+            if a != 0.0:
+                for c in range(N_STATES):
+                    out[i, c] += a * M[k, c]
 
-    The state moves along the exact arc; the covariance uses ``Phi = I + F(x_k) dt`` and
-    ``Q = Gamma diag(q dt) Gamma^T`` evaluated at the prior state (SPEC 2, 3.4, 5).
+
+@jit
+def predict(x, P, dt, q_body):
+    """Predict state and covariance over ``dt`` seconds, in place.
+
+    The state moves along the exact arc; the covariance is propagated with
+    ``Phi = I + F(x_k) dt`` and gets ``Q = Gamma diag(q dt) Gamma^T`` at the prior state
+    (SPEC 2, 3.4, 5)::
+
+        P- = Phi P Phi^T + Q = P + dt (F P + (F P)^T) + dt^2 F P F^T + Q
 
     Parameters
     ----------
     x : numpy.ndarray, shape (8,)
+        State, replaced by the predicted state.
     P : numpy.ndarray, shape (8, 8)
+        Symmetric covariance, replaced by the predicted covariance (exactly symmetric).
     dt : float
         Step (s), > 0.
     q_body : numpy.ndarray, shape (8,)
         Body-frame noise spectral densities (:func:`~kalnav_cli.core.process_noise.body_noise_density`).
-
-    Returns
-    -------
-    x_pred : numpy.ndarray, shape (8,)
-    P_pred : numpy.ndarray, shape (8, 8)
     """
-    # Phi = I + F dt
-    Phi = np.eye(N_STATES) + system_jacobian(x) * dt
-    Q = discrete_process_noise(x, q_body, dt)
-    x_pred = propagate_exact(x, dt)
-    # P- = Phi P Phi^T + Q
-    P_pred = Phi @ P @ Phi.T + Q
-    return x_pred, 0.5 * (P_pred + P_pred.T)
+    F = system_jacobian(x)
+    FP = np.empty((N_STATES, N_STATES))
+    _sparse_product(F, P, FP)
+    FPFt = np.empty((N_STATES, N_STATES))
+    _sparse_product(F, FP.T.copy(), FPFt)
+    for i in range(N_STATES):
+        for c in range(i, N_STATES):
+            value = P[i, c] + dt * (FP[i, c] + FP[c, i]) + dt * dt * 0.5 * (FPFt[i, c] + FPFt[c, i])
+            P[i, c] = value
+            P[c, i] = value
+    add_process_noise(P, x, q_body, dt)
+    x[:] = propagate_exact(x, dt)
 
 
-def innovation_variance(P: np.ndarray, H: np.ndarray, r_var: float) -> float:
-    """Scalar innovation variance ``S = H P H^T + R`` for a row ``H`` of shape (8,)."""
-    return float(H @ (P @ H)) + r_var
+@jit
+def project(P, H, ph):
+    """``ph = P H^T`` for a row ``H`` (zero entries skipped); returns ``H P H^T``.
+
+    Parameters
+    ----------
+    P : numpy.ndarray, shape (8, 8)
+    H : numpy.ndarray, shape (8,)
+    ph : numpy.ndarray, shape (8,)
+        Filled in place.
+    """
+    for i in range(N_STATES):
+        ph[i] = 0.0
+    for k in range(N_STATES):
+        h = H[k]
+        if h != 0.0:
+            for i in range(N_STATES):
+                ph[i] += P[i, k] * h
+    hph = 0.0
+    for k in range(N_STATES):
+        hph += H[k] * ph[k]
+    return hph
 
 
-def scalar_update(x: np.ndarray, P: np.ndarray, H: np.ndarray, innovation: float, r_var: float):
-    """Apply one scalar measurement in Joseph form (SPEC 2, 11.2).
+@jit
+def scalar_update(x, P, H, innovation, r_var, ph):
+    """Apply one scalar measurement in place; returns the innovation variance S.
+
+    Short form with exact symmetry (SPEC 11.2)::
+
+        S = H P H^T + R ;  K = P H^T / S ;  x += K nu ;  P -= (P H^T)(P H^T)^T / S
+
+    Equal to the Joseph form for the optimal gain; ``P[i, c] -= ph_i ph_c / S`` keeps P
+    exactly symmetric, and the replay loop checks that its diagonal stays positive.
 
     Parameters
     ----------
     x : numpy.ndarray, shape (8,)
-        Prior state.
+        State; pitch, roll and yaw are wrapped after the update.
     P : numpy.ndarray, shape (8, 8)
-        Prior covariance.
     H : numpy.ndarray, shape (8,)
         Measurement Jacobian row at ``x``.
     innovation : float
         ``z - h(x)``, already wrapped for angular measurements.
     r_var : float
         Measurement variance R (> 0).
-
-    Returns
-    -------
-    x_post : numpy.ndarray, shape (8,)
-        Posterior state with pitch, roll and yaw wrapped.
-    P_post : numpy.ndarray, shape (8, 8)
-        Posterior covariance, exactly symmetric.
-    S : float
-        Innovation variance used.
+    ph : numpy.ndarray, shape (8,)
+        Work buffer.
     """
-    PHt = P @ H
     # S = H P H^T + R
-    S = float(H @ PHt) + r_var
-    # K = P H^T / S
-    K = PHt / S
-    x_post = x + K * innovation
-    x_post[PITCH] = wrap_scalar(x_post[PITCH])
-    x_post[ROLL] = wrap_scalar(x_post[ROLL])
-    x_post[YAW] = wrap_scalar(x_post[YAW])
-    # P+ = (I - K H) P (I - K H)^T + K R K^T
-    A = np.eye(N_STATES) - np.outer(K, H)
-    P_post = A @ P @ A.T + r_var * np.outer(K, K)
-    return x_post, 0.5 * (P_post + P_post.T), S
+    S = project(P, H, ph) + r_var
+    gain = innovation / S
+    for i in range(N_STATES):
+        x[i] += ph[i] * gain
+    x[PITCH] = wrap_scalar(x[PITCH])
+    x[ROLL] = wrap_scalar(x[ROLL])
+    x[YAW] = wrap_scalar(x[YAW])
+    inv_S = 1.0 / S
+    for i in range(N_STATES):
+        for c in range(N_STATES):
+            P[i, c] -= ph[i] * ph[c] * inv_S
+    return S
 
 
-def covariance_is_valid(P: np.ndarray) -> bool:
+@jit
+def covariance_is_valid(P):
     """True when every entry of P is finite and its diagonal is positive or zero."""
     for i in range(N_STATES):
         if not P[i, i] >= 0.0:
             return False
-    for i in range(N_STATES):
         for j in range(N_STATES):
             if not math.isfinite(P[i, j]):
                 return False

@@ -9,6 +9,7 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
+from kalnav_cli.core.jit import jit
 from kalnav_cli.core.rotation import euler_from_rotation, rotation_nav_body, rotation_z
 from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
 
@@ -16,6 +17,7 @@ from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
 SMALL_TURN_RAD = 1e-6
 
 
+@jit
 def state_derivative(x: np.ndarray) -> np.ndarray:
     """Continuous dynamics ``xdot = f(x)`` (SPEC 3.2).
 
@@ -44,6 +46,7 @@ def state_derivative(x: np.ndarray) -> np.ndarray:
     return xdot
 
 
+@jit
 def system_jacobian(x: np.ndarray) -> np.ndarray:
     """System Jacobian ``F = df/dx`` (seed 6.3.2 with the z row corrected, SPEC 3.3 / E1).
 
@@ -79,6 +82,7 @@ def system_jacobian(x: np.ndarray) -> np.ndarray:
     return F
 
 
+@jit
 def propagate_exact(x: np.ndarray, dt: float) -> np.ndarray:
     """Propagate the state over ``dt`` along the exact circular arc about body z (SPEC 3.4).
 

@@ -13,8 +13,9 @@ x, y, z; yaw acceleration (``wz``).
 
 import numpy as np
 
+from kalnav_cli.core.jit import jit
 from kalnav_cli.core.rotation import euler_rate_matrix, rotation_nav_body
-from kalnav_cli.core.state import ATTITUDE, N_STATES, PITCH, POSITION, ROLL, V, WZ, YAW
+from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, YAW
 
 
 def body_noise_density(a_max_mps2, a_weights, omega_max_radps, omega_weights, tau_s, step_s):
@@ -60,18 +61,52 @@ def body_noise_density(a_max_mps2, a_weights, omega_max_radps, omega_weights, ta
     return sigma * sigma / T
 
 
-def noise_input_matrix(x: np.ndarray) -> np.ndarray:
+@jit
+def noise_input_matrix(x):
     """Gamma(x) = blockdiag(R_b2n, 1, Omega(pitch, roll), 1), shape (8, 8) (seed 8.2.1; SPEC 5)."""
     G = np.zeros((N_STATES, N_STATES))
-    G[POSITION, POSITION] = rotation_nav_body(x[PITCH], x[ROLL], x[YAW])
+    G[X:X + 3, X:X + 3] = rotation_nav_body(x[PITCH], x[ROLL], x[YAW])
     G[V, V] = 1.0
-    G[ATTITUDE, ATTITUDE] = euler_rate_matrix(x[PITCH], x[ROLL])
+    G[PITCH:PITCH + 3, PITCH:PITCH + 3] = euler_rate_matrix(x[PITCH], x[ROLL])
     G[WZ, WZ] = 1.0
     return G
 
 
-def discrete_process_noise(x: np.ndarray, q_body: np.ndarray, dt: float) -> np.ndarray:
-    """Process noise covariance over a step: ``Q = Gamma(x) diag(q dt) Gamma(x)^T``, shape (8, 8)."""
-    G = noise_input_matrix(x)
-    return (G * (q_body * dt)) @ G.T
+@jit
+def add_process_noise(P, x, q_body, dt):
+    """``P += Gamma(x) diag(q dt) Gamma(x)^T`` in place, block by block (Gamma is block-diagonal).
 
+    Parameters
+    ----------
+    P : numpy.ndarray, shape (8, 8)
+        Covariance, updated in place (stays exactly symmetric).
+    x : numpy.ndarray, shape (8,)
+    q_body : numpy.ndarray, shape (8,)
+        Spectral densities (:func:`body_noise_density`).
+    dt : float
+        Step (s).
+    """
+    R = rotation_nav_body(x[PITCH], x[ROLL], x[YAW])
+    Om = euler_rate_matrix(x[PITCH], x[ROLL])
+    for i in range(3):
+        for j in range(i, 3):
+            q_pos = 0.0
+            q_att = 0.0
+            for k in range(3):
+                q_pos += R[i, k] * R[j, k] * q_body[X + k]
+                q_att += Om[i, k] * Om[j, k] * q_body[PITCH + k]
+            P[X + i, X + j] += q_pos * dt
+            P[PITCH + i, PITCH + j] += q_att * dt
+            if j != i:
+                P[X + j, X + i] += q_pos * dt
+                P[PITCH + j, PITCH + i] += q_att * dt
+    P[V, V] += q_body[V] * dt
+    P[WZ, WZ] += q_body[WZ] * dt
+
+
+@jit
+def discrete_process_noise(x, q_body, dt):
+    """Process noise covariance over a step, ``Q = Gamma(x) diag(q dt) Gamma(x)^T``, shape (8, 8)."""
+    Q = np.zeros((N_STATES, N_STATES))
+    add_process_noise(Q, x, q_body, dt)
+    return Q

@@ -9,7 +9,10 @@ import math
 
 import numpy as np
 
+from kalnav_cli.core.jit import jit
 
+
+@jit
 def rotation_nav_body(pitch: float, roll: float, yaw: float) -> np.ndarray:
     """Rotation matrix body -> nav, ``R_b2n = Rz(yaw) Rx(pitch) Ry(roll)`` (SPEC 1.2).
 
@@ -34,6 +37,7 @@ def rotation_nav_body(pitch: float, roll: float, yaw: float) -> np.ndarray:
     return R
 
 
+@jit
 def euler_from_rotation(R_nav_body: np.ndarray):
     """Recover (pitch, roll, yaw) from ``R_b2n`` (SPEC 1.2; valid for |pitch| < pi/2).
 
@@ -51,6 +55,7 @@ def euler_from_rotation(R_nav_body: np.ndarray):
     return pitch, roll, yaw
 
 
+@jit
 def rotation_z(angle: float) -> np.ndarray:
     """Rotation about z by ``angle`` (rad): ``[[c, -s, 0], [s, c, 0], [0, 0, 1]]``, shape (3, 3)."""
     c, s = math.cos(angle), math.sin(angle)
@@ -62,6 +67,7 @@ def rotation_z(angle: float) -> np.ndarray:
     return Rz
 
 
+@jit
 def euler_rate_matrix(pitch: float, roll: float) -> np.ndarray:
     """Omega: body angular velocity -> Euler-angle rates, ``[thetadot, phidot, psidot] = Omega w_b``.
 
@@ -85,6 +91,7 @@ def euler_rate_matrix(pitch: float, roll: float) -> np.ndarray:
     return Om
 
 
+@jit
 def euler_axes_nav(pitch: float, yaw: float):
     """The three Euler rotation axes in nav coordinates (SPEC 1.4).
 

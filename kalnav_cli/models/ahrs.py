@@ -11,7 +11,8 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap
-from kalnav_cli.core.state import N_STATES, PITCH
+from kalnav_cli.core.jit import jit
+from kalnav_cli.core.state import PITCH
 
 SIGMA, YAW_FACTOR = range(2)
 
@@ -35,14 +36,15 @@ def noise_sigma(z, params, component):
     return np.full(np.shape(z), params[SIGMA] * factor)
 
 
+@jit
 def predict(x, params, component):
     """``h_i(x)`` = pitch, roll or yaw (rad)."""
     return x[_FIRST_STATE + component]
 
 
-def jacobian(x, params, component):
-    """Unit row on the measured angle, shape (8,)."""
-    H = np.zeros(N_STATES)
+@jit
+def jacobian(x, params, component, H):
+    """Unit row on the measured angle; fills ``H``, shape (8,)."""
+    H[:] = 0.0
     H[_FIRST_STATE + component] = 1.0
-    return H
 

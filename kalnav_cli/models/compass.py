@@ -11,7 +11,8 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap
-from kalnav_cli.core.state import N_STATES, YAW
+from kalnav_cli.core.jit import jit
+from kalnav_cli.core.state import YAW
 
 SIGMA, HEADING_INPUT, DECLINATION = range(3)
 
@@ -34,14 +35,15 @@ def noise_sigma(z, params, component):
     return np.full(np.shape(z), params[SIGMA])
 
 
+@jit
 def predict(x, params, component):
     """``h(x) = yaw`` (rad)."""
     return x[YAW]
 
 
-def jacobian(x, params, component):
-    """``H = e_yaw``, shape (8,)."""
-    H = np.zeros(N_STATES)
+@jit
+def jacobian(x, params, component, H):
+    """``H = e_yaw``; fills ``H``, shape (8,)."""
+    H[:] = 0.0
     H[YAW] = 1.0
-    return H
 

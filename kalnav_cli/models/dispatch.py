@@ -7,6 +7,7 @@ Every model module defines the same functions (see :mod:`kalnav_cli.models.encod
 
 import numpy as np
 
+from kalnav_cli.core.jit import jit
 from kalnav_cli.models import ahrs, compass, doppler, encoder, gps, gyro, steering, survey
 from kalnav_cli.models.registry import AHRS, COMPASS, DOPPLER, ENCODER, GPS, GYRO, STEERING, SURVEY, SENSOR_TYPES
 
@@ -36,8 +37,9 @@ def sensor_parameters(type_name: str, params: dict, wheelbase_m: float) -> np.nd
     return out
 
 
-def measure(code: int, component: int, x: np.ndarray, params: np.ndarray):
-    """Predicted measurement and Jacobian row of one component.
+@jit
+def measure(code, component, x, params, H):
+    """Predicted measurement of one component, with its Jacobian row written into ``H``.
 
     Parameters
     ----------
@@ -47,33 +49,44 @@ def measure(code: int, component: int, x: np.ndarray, params: np.ndarray):
         Index into the type's fields.
     x : numpy.ndarray, shape (8,)
     params : numpy.ndarray, shape (MAX_PARAMS,)
+    H : numpy.ndarray, shape (8,)
+        Filled with the Jacobian row.
 
     Returns
     -------
-    h : float
-    H : numpy.ndarray, shape (8,)
+    float
+        ``h(x)`` of that component.
     """
-    # A plain if-chain on the integer code, so that the replay loop compiles without a rewrite.
+    # A plain if-chain on the integer code: it compiles into the replay loop as it is.
     if code == ENCODER:
-        return encoder.predict(x, params, component), encoder.jacobian(x, params, component)
+        encoder.jacobian(x, params, component, H)
+        return encoder.predict(x, params, component)
     if code == DOPPLER:
-        return doppler.predict(x, params, component), doppler.jacobian(x, params, component)
+        doppler.jacobian(x, params, component, H)
+        return doppler.predict(x, params, component)
     if code == STEERING:
-        return steering.predict(x, params, component), steering.jacobian(x, params, component)
+        steering.jacobian(x, params, component, H)
+        return steering.predict(x, params, component)
     if code == GYRO:
-        return gyro.predict(x, params, component), gyro.jacobian(x, params, component)
+        gyro.jacobian(x, params, component, H)
+        return gyro.predict(x, params, component)
     if code == COMPASS:
-        return compass.predict(x, params, component), compass.jacobian(x, params, component)
+        compass.jacobian(x, params, component, H)
+        return compass.predict(x, params, component)
     if code == AHRS:
-        return ahrs.predict(x, params, component), ahrs.jacobian(x, params, component)
+        ahrs.jacobian(x, params, component, H)
+        return ahrs.predict(x, params, component)
     if code == GPS:
-        return gps.predict(x, params, component), gps.jacobian(x, params, component)
+        gps.jacobian(x, params, component, H)
+        return gps.predict(x, params, component)
     if code == SURVEY:
-        return survey.predict(x, params, component), survey.jacobian(x, params, component)
+        survey.jacobian(x, params, component, H)
+        return survey.predict(x, params, component)
     raise ValueError("unknown sensor type code")
 
 
-def usable(code: int, x: np.ndarray, params: np.ndarray) -> bool:
+@jit
+def usable(code, x, params):
     """Whether a reading can be used at state ``x``; only steering has a discard rule (SPEC 6.5)."""
     if code == STEERING:
         return steering.applicable(x, params)

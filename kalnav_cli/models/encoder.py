@@ -6,7 +6,8 @@
 
 import numpy as np
 
-from kalnav_cli.core.state import N_STATES, V
+from kalnav_cli.core.jit import jit
+from kalnav_cli.core.state import V
 
 SIGMA_MIN, SCALE_FACTOR = range(2)
 
@@ -26,14 +27,15 @@ def noise_sigma(z, params, component):
     return np.maximum(params[SIGMA_MIN], params[SCALE_FACTOR] * np.abs(z))
 
 
+@jit
 def predict(x, params, component):
     """``h(x) = v`` (m/s)."""
     return x[V]
 
 
-def jacobian(x, params, component):
-    """``H = e_v``, shape (8,)."""
-    H = np.zeros(N_STATES)
+@jit
+def jacobian(x, params, component, H):
+    """``H = e_v``; fills ``H``, shape (8,)."""
+    H[:] = 0.0
     H[V] = 1.0
-    return H
 

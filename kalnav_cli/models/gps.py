@@ -11,8 +11,9 @@ is one row. Per-axis constant sigmas.
 
 import numpy as np
 
+from kalnav_cli.core.jit import jit
 from kalnav_cli.core.rotation import euler_axes_nav, rotation_nav_body
-from kalnav_cli.core.state import N_STATES, PITCH, ROLL, X, YAW
+from kalnav_cli.core.state import PITCH, ROLL, X, YAW
 
 SIGMA_X, SIGMA_Y, SIGMA_Z, LEVER_X, LEVER_Y, LEVER_Z = range(6)
 
@@ -32,25 +33,27 @@ def noise_sigma(z, params, component):
     return np.full(np.shape(z), params[SIGMA_X + component])
 
 
+@jit
 def _lever_arm_nav(x, params):
     """``R_b2n a``: the lever arm in nav coordinates (m), shape (3,)."""
     lever_arm_body_m = params[LEVER_X:LEVER_Z + 1]
     return rotation_nav_body(x[PITCH], x[ROLL], x[YAW]) @ lever_arm_body_m
 
 
+@jit
 def predict(x, params, component):
     """``h_i(x) = (r + R_b2n a)_i`` (m)."""
     return x[X + component] + _lever_arm_nav(x, params)[component]
 
 
-def jacobian(x, params, component):
-    """Row ``component`` of ``H`` above, shape (8,)."""
+@jit
+def jacobian(x, params, component, H):
+    """Row ``component`` of ``H`` above; fills ``H``, shape (8,)."""
     lever_nav = _lever_arm_nav(x, params)
     u_theta, u_phi, u_psi = euler_axes_nav(x[PITCH], x[YAW])
-    H = np.zeros(N_STATES)
+    H[:] = 0.0
     H[X + component] = 1.0
     H[PITCH] = np.cross(u_theta, lever_nav)[component]
     H[ROLL] = np.cross(u_phi, lever_nav)[component]
     H[YAW] = np.cross(u_psi, lever_nav)[component]
-    return H
 

@@ -6,7 +6,8 @@ the body z axis reads the state directly: ``h(x) = wz``, ``H = e_wz``, constant 
 
 import numpy as np
 
-from kalnav_cli.core.state import N_STATES, WZ
+from kalnav_cli.core.jit import jit
+from kalnav_cli.core.state import WZ
 
 SIGMA, = range(1)
 
@@ -26,14 +27,15 @@ def noise_sigma(z, params, component):
     return np.full(np.shape(z), params[SIGMA])
 
 
+@jit
 def predict(x, params, component):
     """``h(x) = wz`` (rad/s)."""
     return x[WZ]
 
 
-def jacobian(x, params, component):
-    """``H = e_wz``, shape (8,)."""
-    H = np.zeros(N_STATES)
+@jit
+def jacobian(x, params, component, H):
+    """``H = e_wz``; fills ``H``, shape (8,)."""
+    H[:] = 0.0
     H[WZ] = 1.0
-    return H
 

@@ -16,7 +16,8 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap
-from kalnav_cli.core.state import N_STATES, V, WZ
+from kalnav_cli.core.jit import jit
+from kalnav_cli.core.state import V, WZ
 
 SIGMA, RATIO, MIN_SPEED, WHEELBASE = range(4)
 
@@ -41,22 +42,24 @@ def noise_sigma(z, params, component):
     return np.full(np.shape(z), params[SIGMA])
 
 
+@jit
 def predict(x, params, component):
     """``h(x) = atan(L wz / v)`` (rad)."""
     return math.atan(params[WHEELBASE] * x[WZ] / x[V])
 
 
-def jacobian(x, params, component):
-    """Singularity-free ``H`` with entries at v and wz, shape (8,)."""
+@jit
+def jacobian(x, params, component, H):
+    """Singularity-free ``H`` with entries at v and wz; fills ``H``, shape (8,)."""
     L = params[WHEELBASE]
     v, wz = x[V], x[WZ]
     denom = v * v + L * L * wz * wz
-    H = np.zeros(N_STATES)
+    H[:] = 0.0
     H[V] = -L * wz / denom
     H[WZ] = L * v / denom
-    return H
 
 
+@jit
 def applicable(x, params):
     """False when the speed is below ``v_min`` or ``v^2 + L^2 wz^2`` is below eps."""
     L = params[WHEELBASE]

@@ -7,8 +7,9 @@ components as sequential scalar updates. A reading is gated as a whole on its jo
 ``nu^T S^-1 nu`` against ``chi2_inv(p, m)`` (SPEC 11.4); the joint NIS is accumulated from the
 sequential innovations, which is exact for linear models (SPEC 11.1).
 
-Written as plain functions over NumPy arrays and floats, with no Python objects in the loop,
-so that the whole loop can be compiled without a rewrite.
+The loop is compiled as a whole (:mod:`kalnav_cli.core.jit`): :func:`replay_events` works on a
+chunk of events with the filter's state carried between chunks, so that :func:`run_filter` can
+report progress between chunks.
 """
 
 import math
@@ -16,51 +17,173 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
-from kalnav_cli.core.ekf import covariance_is_valid, innovation_variance, predict, scalar_update
+from kalnav_cli.core.ekf import covariance_is_valid, predict, project, scalar_update
+from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import N_STATES
 from kalnav_cli.models.dispatch import measure, usable
 from kalnav_cli.replay import records
 
-#: Events between two progress reports.
-PROGRESS_EVERY = 20000
+#: Events per compiled call (progress is reported between calls).
+CHUNK_EVENTS = 200_000
+
+# Slots of the integer carry vector.
+_K_OUT, _ROW, _STATUS, _STATUS_EVENT = range(4)
 
 
+@jit
 def predict_to(x, P, t, target, predict_step_s, q_body):
-    """Predict from time ``t`` to ``target`` in equal sub-steps no longer than the predict step.
-
-    Returns
-    -------
-    x, P : numpy.ndarray, shapes (8,), (8, 8)
-        The state at ``target`` (unchanged when ``target <= t``: the filter only predicts forward).
-    """
+    """Predict in place from time ``t`` to ``target`` in equal sub-steps no longer than the
+    predict step; returns the new time (``t`` when ``target <= t``: only forward)."""
     span = target - t
     if span <= 0.0:
-        return x, P
+        return t
     n_steps = max(1, int(math.ceil(span / predict_step_s - 1e-9)))
     dt = span / n_steps
     for _ in range(n_steps):
-        x, P = predict(x, P, dt, q_body)
-    return x, P
+        predict(x, P, dt, q_body)
+    return target
+
+
+@jit
+def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
+                         state_t, state_x, state_P):
+    """Predict through and record every output time before ``t_limit`` (or at it, if inclusive)."""
+    n_out = state_t.shape[0]
+    k = carry[_K_OUT]
+    while k < n_out:
+        t_out = t0 + k * output_step_s
+        if t_out > t_limit or (t_out == t_limit and not inclusive):
+            break
+        clock[0] = predict_to(x, P, clock[0], t_out, predict_step_s, q_body)
+        state_t[k] = t_out
+        state_x[k] = x
+        state_P[k] = P
+        k += 1
+    carry[_K_OUT] = k
+
+
+@jit
+def replay_events(
+    begin, end,
+    event_t, event_sensor, event_z, event_sigma, event_skip,
+    sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
+    predict_step_s, output_step_s, q_body,
+    x, P, clock, carry,
+    state_t, state_x, state_P,
+    led_event, led_comp, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted, led_reason,
+):
+    """Replay events ``begin:end``; the filter state is carried in ``x``, ``P``, ``clock`` and ``carry``.
+
+    ``clock = [t, t0]`` (current filter time, first event time); ``carry = [next output row,
+    next ledger row, status, event of a failure]``. Output and ledger arrays are filled in
+    place; see :func:`run_filter` for their meaning.
+    """
+    t0 = clock[1]
+    H = np.empty(N_STATES)
+    ph = np.empty(N_STATES)
+    x_w = np.empty(N_STATES)
+    P_w = np.empty((N_STATES, N_STATES))
+    comps = np.empty(3, dtype=np.int64)
+    row = carry[_ROW]
+    for e in range(begin, end):
+        t_e = event_t[e]
+        # Every output time strictly before this event (ties are recorded after the readings).
+        carry[_ROW] = row
+        record_outputs_until(t_e, False, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
+                             state_t, state_x, state_P)
+        clock[0] = predict_to(x, P, clock[0], t_e, predict_step_s, q_body)
+
+        s = event_sensor[e]
+        code = sensor_code[s]
+        dim = sensor_dim[s]
+        params = sensor_params[s]
+
+        n_present = 0
+        for c in range(dim):
+            if not math.isnan(event_z[e, c]):
+                n_present += 1
+        if n_present == 0:
+            for c in range(dim):
+                led_event[row] = e
+                led_comp[row] = c
+                led_reason[row] = records.MISSING
+                row += 1
+            continue
+
+        # Components that can be used; the rest get their reason now. The ledger shows the
+        # marginal prior innovation of each component and its sigma.
+        first_row = row
+        n_valid = 0
+        for c in range(dim):
+            z_c = event_z[e, c]
+            if math.isnan(z_c):
+                continue
+            reason = event_skip[e]
+            if reason == 0 and not (math.isfinite(z_c) and math.isfinite(event_sigma[e, c])):
+                reason = records.NOT_FINITE
+            if reason == 0 and not usable(code, x, params):
+                reason = records.LOW_SPEED
+            led_event[row] = e
+            led_comp[row] = c
+            led_reason[row] = reason
+            if reason == 0:
+                h = measure(code, c, x, params, H)
+                nu = z_c - h
+                if sensor_angle[s, c]:
+                    nu = wrap_scalar(nu)
+                led_pred[row] = h
+                led_innov[row] = nu
+                led_sigma[row] = math.sqrt(max(project(P, H, ph) + event_sigma[e, c] ** 2, 0.0))
+                comps[n_valid] = c
+                n_valid += 1
+            row += 1
+        if n_valid == 0:
+            continue
+
+        # Sequential scalar updates on a working copy; the reading is kept or gated as a whole.
+        x_w[:] = x
+        P_w[:] = P
+        nis = 0.0
+        valid = True
+        for i in range(n_valid):
+            c = comps[i]
+            h = measure(code, c, x_w, params, H)
+            nu = event_z[e, c] - h
+            if sensor_angle[s, c]:
+                nu = wrap_scalar(nu)
+            S = scalar_update(x_w, P_w, H, nu, event_sigma[e, c] ** 2, ph)
+            if not (S > 0.0 and math.isfinite(S) and math.isfinite(nu)):
+                valid = False
+                break
+            # joint NIS = sum of sequential nu_i^2 / S_i
+            nis += nu * nu / S
+        gate = sensor_gate[s, n_valid]
+        accepted = valid and nis <= gate
+        if accepted:
+            x[:] = x_w
+            P[:] = P_w
+        for r in range(first_row, row):
+            if led_reason[r] != 0:
+                continue
+            led_nis[r] = nis if valid else np.nan
+            led_dof[r] = n_valid
+            led_gate[r] = gate
+            led_accepted[r] = accepted
+            if not valid:
+                led_reason[r] = records.INVALID
+            elif not accepted:
+                led_reason[r] = records.GATED
+        if accepted and not covariance_is_valid(P):
+            carry[_STATUS] = records.STATUS_COVARIANCE_INVALID
+            carry[_STATUS_EVENT] = e
+            break
+    carry[_ROW] = row
 
 
 def run_filter(
-    event_t,
-    event_sensor,
-    event_z,
-    event_sigma,
-    event_skip,
-    sensor_code,
-    sensor_dim,
-    sensor_params,
-    sensor_angle,
-    sensor_gate,
-    x0,
-    P0,
-    predict_step_s,
-    output_step_s,
-    q_body,
-    ledger_size,
-    progress=None,
+    event_t, event_sensor, event_z, event_sigma, event_skip,
+    sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
+    x0, P0, predict_step_s, output_step_s, q_body, ledger_size, progress=None,
 ):
     """Replay sorted events through the filter.
 
@@ -96,6 +219,8 @@ def run_filter(
     ledger_size : int
         Number of ledger rows the events need (one per component; a reading with no component
         present takes one row per field of its type).
+    progress : callable, optional
+        Called with the fraction of events done, between chunks of :data:`CHUNK_EVENTS`.
 
     Returns
     -------
@@ -108,161 +233,47 @@ def run_filter(
         (:data:`~kalnav_cli.replay.records.STATUS_OK` or the event where P became invalid).
     """
     n_events = event_t.shape[0]
-    t0 = event_t[0]
-    t_end = event_t[n_events - 1]
+    t0 = float(event_t[0])
+    t_end = float(event_t[-1])
     n_out = int(math.floor((t_end - t0) / output_step_s + 1e-9)) + 1
     state_t = np.empty(n_out)
     state_x = np.empty((n_out, N_STATES))
     state_P = np.empty((n_out, N_STATES, N_STATES))
-
-    led_event = np.empty(ledger_size, dtype=np.int64)
-    led_comp = np.empty(ledger_size, dtype=np.int64)
-    led_pred = np.full(ledger_size, np.nan)
-    led_innov = np.full(ledger_size, np.nan)
-    led_sigma = np.full(ledger_size, np.nan)
-    led_nis = np.full(ledger_size, np.nan)
-    led_dof = np.zeros(ledger_size, dtype=np.int64)
-    led_gate = np.full(ledger_size, np.nan)
-    led_accepted = np.zeros(ledger_size, dtype=np.bool_)
-    led_reason = np.empty(ledger_size, dtype=np.int64)
-
-    x = x0.copy()
-    P = P0.copy()
-    t = t0
-    k_out = 0
-    row = 0
-    status = records.STATUS_OK
-    status_event = -1
-    comps = np.empty(3, dtype=np.int64)
-
-    for e in range(n_events):
-        if progress is not None and e % PROGRESS_EVERY == 0:
-            progress(e / n_events)
-        t_e = event_t[e]
-        # Record every output time strictly before this event (ties go after the measurements).
-        while k_out < n_out and t0 + k_out * output_step_s < t_e:
-            t_out = t0 + k_out * output_step_s
-            x, P = predict_to(x, P, t, t_out, predict_step_s, q_body)
-            t = max(t, t_out)
-            state_t[k_out] = t_out
-            state_x[k_out] = x
-            state_P[k_out] = P
-            k_out += 1
-        x, P = predict_to(x, P, t, t_e, predict_step_s, q_body)
-        t = max(t, t_e)
-
-        s = event_sensor[e]
-        code = sensor_code[s]
-        dim = sensor_dim[s]
-        params = sensor_params[s]
-
-        n_present = 0
-        for c in range(dim):
-            if not math.isnan(event_z[e, c]):
-                n_present += 1
-        if n_present == 0:
-            for c in range(dim):
-                led_event[row] = e
-                led_comp[row] = c
-                led_reason[row] = records.MISSING
-                row += 1
-            continue
-
-        # Components that can be used; the rest get their reason now.
-        n_valid = 0
-        for c in range(dim):
-            z_c = event_z[e, c]
-            if math.isnan(z_c):
-                continue
-            reason = event_skip[e]
-            if reason == 0 and not (math.isfinite(z_c) and math.isfinite(event_sigma[e, c])):
-                reason = records.NOT_FINITE
-            if reason == 0 and not usable(code, x, params):
-                reason = records.LOW_SPEED
-            led_event[row] = e
-            led_comp[row] = c
-            led_reason[row] = reason
-            if reason == 0:
-                # Marginal prior innovation and its sigma, for the ledger.
-                h, H = measure(code, c, x, params)
-                nu = z_c - h
-                if sensor_angle[s, c]:
-                    nu = wrap_scalar(nu)
-                led_pred[row] = h
-                led_innov[row] = nu
-                led_sigma[row] = math.sqrt(max(innovation_variance(P, H, event_sigma[e, c] ** 2), 0.0))
-                comps[n_valid] = c
-                n_valid += 1
-            row += 1
-        if n_valid == 0:
-            continue
-        first_row = row - n_present
-
-        # Sequential scalar updates on a working copy; the reading is kept or gated as a whole.
-        x_w = x
-        P_w = P
-        nis = 0.0
-        valid = True
-        for i in range(n_valid):
-            c = comps[i]
-            h, H = measure(code, c, x_w, params)
-            nu = event_z[e, c] - h
-            if sensor_angle[s, c]:
-                nu = wrap_scalar(nu)
-            x_w, P_w, S = scalar_update(x_w, P_w, H, nu, event_sigma[e, c] ** 2)
-            if not (S > 0.0 and math.isfinite(S) and math.isfinite(nu)):
-                valid = False
-                break
-            # joint NIS = sum of sequential nu_i^2 / S_i
-            nis += nu * nu / S
-        gate = sensor_gate[s, n_valid]
-        accepted = valid and nis <= gate
-        if accepted:
-            x = x_w
-            P = P_w
-            if not covariance_is_valid(P):
-                status = records.STATUS_COVARIANCE_INVALID
-                status_event = e
-                break
-        for r in range(first_row, row):
-            if led_reason[r] != 0:
-                continue
-            led_nis[r] = nis if valid else np.nan
-            led_dof[r] = n_valid
-            led_gate[r] = gate
-            led_accepted[r] = accepted
-            if not valid:
-                led_reason[r] = records.INVALID
-            elif not accepted:
-                led_reason[r] = records.GATED
-
-    if status == records.STATUS_OK:
-        while k_out < n_out:
-            t_out = t0 + k_out * output_step_s
-            x, P = predict_to(x, P, t, t_out, predict_step_s, q_body)
-            t = max(t, t_out)
-            state_t[k_out] = t_out
-            state_x[k_out] = x
-            state_P[k_out] = P
-            k_out += 1
-
-    return {
-        "state_t": state_t[:k_out],
-        "state_x": state_x[:k_out],
-        "state_P": state_P[:k_out],
-        "final_t": t,
-        "final_x": x,
-        "final_P": P,
-        "ledger_event": led_event[:row],
-        "ledger_component": led_comp[:row],
-        "ledger_predicted": led_pred[:row],
-        "ledger_innovation": led_innov[:row],
-        "ledger_innovation_sigma": led_sigma[:row],
-        "ledger_nis": led_nis[:row],
-        "ledger_dof": led_dof[:row],
-        "ledger_gate": led_gate[:row],
-        "ledger_accepted": led_accepted[:row],
-        "ledger_reason": led_reason[:row],
-        "status": status,
-        "status_event": status_event,
+    ledger = {
+        "ledger_event": np.empty(ledger_size, dtype=np.int64),
+        "ledger_component": np.empty(ledger_size, dtype=np.int64),
+        "ledger_predicted": np.full(ledger_size, np.nan),
+        "ledger_innovation": np.full(ledger_size, np.nan),
+        "ledger_innovation_sigma": np.full(ledger_size, np.nan),
+        "ledger_nis": np.full(ledger_size, np.nan),
+        "ledger_dof": np.zeros(ledger_size, dtype=np.int64),
+        "ledger_gate": np.full(ledger_size, np.nan),
+        "ledger_accepted": np.zeros(ledger_size, dtype=np.bool_),
+        "ledger_reason": np.empty(ledger_size, dtype=np.int64),
     }
+    x = np.array(x0, dtype=float)
+    P = np.array(P0, dtype=float)
+    clock = np.array([t0, t0])
+    carry = np.array([0, 0, records.STATUS_OK, -1], dtype=np.int64)
+    q_body = np.asarray(q_body, dtype=float)
+    for begin in range(0, n_events, CHUNK_EVENTS):
+        if progress is not None:
+            progress(begin / n_events)
+        replay_events(
+            begin, min(begin + CHUNK_EVENTS, n_events),
+            event_t, event_sensor, event_z, event_sigma, event_skip,
+            sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
+            predict_step_s, output_step_s, q_body,
+            x, P, clock, carry, state_t, state_x, state_P, *ledger.values(),
+        )
+        if carry[_STATUS] != records.STATUS_OK:
+            break
+    else:
+        record_outputs_until(t_end, True, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
+                             state_t, state_x, state_P)
+    k_out, row = int(carry[_K_OUT]), int(carry[_ROW])
+    out = {"state_t": state_t[:k_out], "state_x": state_x[:k_out], "state_P": state_P[:k_out]}
+    out.update({name: column[:row] for name, column in ledger.items()})
+    out.update(final_t=float(clock[0]), final_x=x, final_P=P, status=int(carry[_STATUS]),
+               status_event=int(carry[_STATUS_EVENT]))
+    return out

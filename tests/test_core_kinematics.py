@@ -8,6 +8,7 @@ from numdiff import central_jacobian
 from scipy.integrate import solve_ivp
 
 from kalnav_cli.core.angles import wrap
+from kalnav_cli.core.ekf import PREDICT_WORK_SHAPE
 from kalnav_cli.core.ekf import predict as predict_in_place
 from kalnav_cli.core.kinematics import propagate_exact, state_derivative, system_jacobian
 from kalnav_cli.core.process_noise import body_noise_density, discrete_process_noise, noise_input_matrix
@@ -18,7 +19,7 @@ from kalnav_cli.core.state import IS_ANGLE, PITCH, ROLL, V, WZ, X, Y, YAW
 def predict(x, P, dt, q):
     """Functional form of the in-place predict: returns the predicted (x, P)."""
     x, P = x.copy(), P.copy()
-    predict_in_place(x, P, dt, q)
+    predict_in_place(x, P, dt, q, np.empty(PREDICT_WORK_SHAPE))
     return x, P
 
 
@@ -41,7 +42,8 @@ def random_states(n, seed=0, max_pitch_deg=80.0):
 @pytest.mark.parametrize("x", random_states(24))
 def test_system_jacobian_matches_central_differences(x):
     numeric = central_jacobian(state_derivative, x, step=1e-7)
-    analytic = system_jacobian(x)
+    analytic = np.empty((8, 8))
+    system_jacobian(x, analytic)
     scale = max(1.0, np.abs(numeric).max())
     assert np.abs(analytic - numeric).max() < 1e-6 * scale
 
@@ -74,7 +76,8 @@ def test_exact_arc_matches_fine_ode(dt, wz):
     x0 = np.array([3.0, -2.0, 1.0, 8.0, math.radians(5), math.radians(-3), math.pi - 0.05, wz])
     sol = solve_ivp(lambda t, y: state_derivative(y), (0, dt), x0, method="DOP853", rtol=1e-12, atol=1e-12)
     expected = sol.y[:, -1]
-    got = propagate_exact(x0, dt)
+    got = x0.copy()
+    propagate_exact(got, dt)
     diff = np.where(IS_ANGLE, wrap(got - expected), got - expected)
     assert np.abs(diff).max() < 1e-9
 
@@ -82,7 +85,8 @@ def test_exact_arc_matches_fine_ode(dt, wz):
 def test_exact_arc_beats_euler_on_a_turn():
     """SPEC 3.4: V = 8 m/s, beta = 0.35 rad/s; Euler is off by ~1.2 m after 1 s."""
     x0 = np.array([0, 0, 0, 8.0, 0, 0, 0, 0.35])
-    exact = propagate_exact(x0, 1.0)
+    exact = x0.copy()
+    propagate_exact(exact, 1.0)
     euler = x0 + state_derivative(x0) * 1.0
     sol = solve_ivp(lambda t, y: state_derivative(y), (0, 1.0), x0, rtol=1e-12, atol=1e-12).y[:, -1]
     assert np.hypot(*(exact[X:Y + 1] - sol[X:Y + 1])) < 1e-8
@@ -107,7 +111,9 @@ def test_predict_covariance_equals_dense_phi_form():
     P = A @ A.T
     q = np.abs(rng.normal(size=8))
     for x in random_states(6, seed=9):
-        Phi = np.eye(8) + system_jacobian(x) * 0.05
+        F = np.empty((8, 8))
+        system_jacobian(x, F)
+        Phi = np.eye(8) + F * 0.05
         expected = Phi @ P @ Phi.T + discrete_process_noise(x, q, 0.05)
         _, P_pred = predict(x, P, 0.05, q)
         np.testing.assert_allclose(P_pred, expected, rtol=1e-10, atol=1e-12)

@@ -23,7 +23,7 @@ DEG = math.pi / 180.0
 DEFAULT_TOML = Path(__file__).resolve().parent.parent / "kalnav_cli" / "config" / "default.toml"
 
 
-SEEDS = {"urban": 1, "hilly": 2, "clean": 7}
+SEEDS = {"urban": 1, "hilly": 2, "clean": 7, "bench": 0}
 
 
 @functools.cache
@@ -380,7 +380,7 @@ def test_invalid_scenarios_are_rejected_with_the_parameter_named(change, message
 def test_unknown_sensor_and_scenario_and_bad_seed_are_rejected():
     with pytest.raises(ModelError, match=r"sensors.odometer: unknown sensor type 'odometer' \(known: ahrs, compass"):
         replace(CLEAN, sensors=(replace(SAMPLE_SENSORS["encoder"], name="odometer"),))
-    with pytest.raises(ModelError, match=r"unknown scenario 'rural' \(known: clean, hilly, urban\)"):
+    with pytest.raises(ModelError, match=r"unknown scenario 'rural' \(known: bench, clean, hilly, urban\)"):
         simulate("rural", 1)
     for seed in (-1, 1.5, True, "1"):
         with pytest.raises(ModelError, match="seed: expected an integer >= 0"):

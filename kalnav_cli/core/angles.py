@@ -30,4 +30,6 @@ def wrap(angle_rad):
 @jit
 def wrap_scalar(angle_rad):
     """Scalar form of :func:`wrap` for the replay loop (plain float in, plain float out)."""
+    if -math.pi <= angle_rad < math.pi:
+        return angle_rad  # already in range: the common case, without a float modulo
     return (angle_rad + math.pi) % TWO_PI - math.pi

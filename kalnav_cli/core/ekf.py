@@ -28,8 +28,12 @@ def _sparse_product(A, M, out):
                     out[i, c] += a * M[k, c]
 
 
+#: Shape of the work buffer of :func:`predict`: F, F P and F P F^T.
+PREDICT_WORK_SHAPE = (3, N_STATES, N_STATES)
+
+
 @jit
-def predict(x, P, dt, q_body):
+def predict(x, P, dt, q_body, work):
     """Predict state and covariance over ``dt`` seconds, in place.
 
     The state moves along the exact arc; the covariance is propagated with
@@ -48,19 +52,21 @@ def predict(x, P, dt, q_body):
         Step (s), > 0.
     q_body : numpy.ndarray, shape (8,)
         Body-frame noise spectral densities (:func:`~kalnav_cli.core.process_noise.body_noise_density`).
+    work : numpy.ndarray, shape PREDICT_WORK_SHAPE
+        Scratch space, overwritten.
     """
-    F = system_jacobian(x)
-    FP = np.empty((N_STATES, N_STATES))
+    F, FP, FPFt = work[0], work[1], work[2]
+    system_jacobian(x, F)
     _sparse_product(F, P, FP)
-    FPFt = np.empty((N_STATES, N_STATES))
-    _sparse_product(F, FP.T.copy(), FPFt)
+    # F P F^T = F (F P)^T, P being symmetric
+    _sparse_product(F, FP.T, FPFt)
     for i in range(N_STATES):
         for c in range(i, N_STATES):
             value = P[i, c] + dt * (FP[i, c] + FP[c, i]) + dt * dt * 0.5 * (FPFt[i, c] + FPFt[c, i])
             P[i, c] = value
             P[c, i] = value
     add_process_noise(P, x, q_body, dt)
-    x[:] = propagate_exact(x, dt)
+    propagate_exact(x, dt)
 
 
 @jit

@@ -10,7 +10,7 @@ import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
 from kalnav_cli.core.jit import jit
-from kalnav_cli.core.rotation import euler_from_rotation, rotation_nav_body, rotation_z
+from kalnav_cli.core.rotation import euler_from_entries, rotation_nav_body
 from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
 
 #: Below this turn angle (rad) over a step, the arc uses its Taylor series (SPEC 3.4).
@@ -47,22 +47,20 @@ def state_derivative(x: np.ndarray) -> np.ndarray:
 
 
 @jit
-def system_jacobian(x: np.ndarray) -> np.ndarray:
+def system_jacobian(x, F):
     """System Jacobian ``F = df/dx`` (seed 6.3.2 with the z row corrected, SPEC 3.3 / E1).
 
     Parameters
     ----------
     x : numpy.ndarray, shape (8,)
-
-    Returns
-    -------
-    numpy.ndarray, shape (8, 8)
+    F : numpy.ndarray, shape (8, 8)
+        Filled with the Jacobian (every entry written).
     """
     cth, sth, tth = math.cos(x[PITCH]), math.sin(x[PITCH]), math.tan(x[PITCH])
     cph, sph = math.cos(x[ROLL]), math.sin(x[ROLL])
     cps, sps = math.cos(x[YAW]), math.sin(x[YAW])
     v, wz = x[V], x[WZ]
-    F = np.zeros((N_STATES, N_STATES))
+    F[:, :] = 0.0
     F[X, V] = -sps * cth
     F[X, PITCH] = v * sps * sth
     F[X, YAW] = -v * cps * cth
@@ -79,44 +77,45 @@ def system_jacobian(x: np.ndarray) -> np.ndarray:
     F[YAW, PITCH] = wz * sth * cph / (cth * cth)
     F[YAW, ROLL] = -wz * sph / cth
     F[YAW, WZ] = cph / cth
-    return F
 
 
 @jit
-def propagate_exact(x: np.ndarray, dt: float) -> np.ndarray:
-    """Propagate the state over ``dt`` along the exact circular arc about body z (SPEC 3.4).
+def propagate_exact(x, dt):
+    """Propagate the state in place over ``dt`` along the exact circular arc about body z (SPEC 3.4).
 
     With ``a = wz dt`` and body displacement per unit speed
     ``u = [(cos a - 1)/wz, sin a / wz, 0]`` (Taylor series when |a| is tiny):
     ``r+ = r + v R_b2n u`` and ``R+ = R_b2n Rz(a)``, from which the Euler angles are
-    extracted; ``v`` and ``wz`` are unchanged. Roll and yaw come out wrapped.
+    extracted (SPEC 1.2); ``v`` and ``wz`` are unchanged. Roll and yaw come out wrapped.
 
     Parameters
     ----------
     x : numpy.ndarray, shape (8,)
+        State, replaced by the propagated state.
     dt : float
         Step in seconds (>= 0).
-
-    Returns
-    -------
-    numpy.ndarray, shape (8,)
     """
     v, wz = x[V], x[WZ]
     turn = wz * dt
-    u_body = np.zeros(3)
     if abs(turn) > SMALL_TURN_RAD:
-        u_body[0] = (math.cos(turn) - 1.0) / wz
-        u_body[1] = math.sin(turn) / wz
+        c, s = math.cos(turn), math.sin(turn)
+        u_right = (c - 1.0) / wz
+        u_forward = s / wz
     else:
-        u_body[0] = -wz * dt * dt / 2.0 + wz**3 * dt**4 / 24.0
-        u_body[1] = dt - wz * wz * dt**3 / 6.0
-    R_nav_body = rotation_nav_body(x[PITCH], x[ROLL], x[YAW])
-    out = x.copy()
-    # r_k+1 = r_k + V R_k u
-    out[X:Z + 1] = x[X:Z + 1] + v * (R_nav_body @ u_body)
-    # R_k+1 = R_k Rz(a)
-    pitch, roll, yaw = euler_from_rotation(R_nav_body @ rotation_z(turn))
-    out[PITCH] = pitch
-    out[ROLL] = wrap_scalar(roll)
-    out[YAW] = wrap_scalar(yaw)
-    return out
+        c, s = 1.0, turn
+        u_right = -wz * dt * dt / 2.0 + wz**3 * dt**4 / 24.0
+        u_forward = dt - wz * wz * dt**3 / 6.0
+    R = rotation_nav_body(x[PITCH], x[ROLL], x[YAW])
+    # r_k+1 = r_k + V R_k u  (u has no z component)
+    for i in range(3):
+        x[X + i] += v * (R[i, 0] * u_right + R[i, 1] * u_forward)
+    # R_k+1 = R_k Rz(a): column 0 -> c R_0 + s R_1, column 1 -> -s R_0 + c R_1, column 2 kept;
+    # only the five entries the Euler extraction reads are formed (SPEC 1.2).
+    r20 = c * R[2, 0] + s * R[2, 1]
+    r21 = -s * R[2, 0] + c * R[2, 1]
+    r01 = -s * R[0, 0] + c * R[0, 1]
+    r11 = -s * R[1, 0] + c * R[1, 1]
+    pitch, roll, yaw = euler_from_entries(r20, r21, R[2, 2], r01, r11)
+    x[PITCH] = pitch
+    x[ROLL] = wrap_scalar(roll)
+    x[YAW] = wrap_scalar(yaw)

@@ -38,33 +38,23 @@ def rotation_nav_body(pitch: float, roll: float, yaw: float) -> np.ndarray:
 
 
 @jit
-def euler_from_rotation(R_nav_body: np.ndarray):
-    """Recover (pitch, roll, yaw) from ``R_b2n`` (SPEC 1.2; valid for |pitch| < pi/2).
+def euler_from_entries(r20, r21, r22, r01, r11):
+    """(pitch, roll, yaw) from the five entries of ``R_b2n`` they depend on (SPEC 1.2).
 
-    ``theta = asin(R[2,1])``, ``phi = atan2(-R[2,0], R[2,2])``, ``psi = atan2(-R[0,1], R[1,1])``.
-
-    Returns
-    -------
-    tuple of float
-        pitch, roll, yaw in radians; roll and yaw in [-pi, pi].
+    ``theta = asin(R[2,1])``, ``phi = atan2(-R[2,0], R[2,2])``, ``psi = atan2(-R[0,1], R[1,1])``;
+    valid for |pitch| < pi/2; roll and yaw in [-pi, pi].
     """
-    sth = min(1.0, max(-1.0, R_nav_body[2, 1]))
-    pitch = math.asin(sth)
-    roll = math.atan2(-R_nav_body[2, 0], R_nav_body[2, 2])
-    yaw = math.atan2(-R_nav_body[0, 1], R_nav_body[1, 1])
+    pitch = math.asin(min(1.0, max(-1.0, r21)))
+    roll = math.atan2(-r20, r22)
+    yaw = math.atan2(-r01, r11)
     return pitch, roll, yaw
 
 
 @jit
-def rotation_z(angle: float) -> np.ndarray:
-    """Rotation about z by ``angle`` (rad): ``[[c, -s, 0], [s, c, 0], [0, 0, 1]]``, shape (3, 3)."""
-    c, s = math.cos(angle), math.sin(angle)
-    Rz = np.eye(3)
-    Rz[0, 0] = c
-    Rz[0, 1] = -s
-    Rz[1, 0] = s
-    Rz[1, 1] = c
-    return Rz
+def euler_from_rotation(R_nav_body):
+    """Recover (pitch, roll, yaw) from ``R_b2n``, shape (3, 3) (SPEC 1.2)."""
+    R = R_nav_body
+    return euler_from_entries(R[2, 0], R[2, 1], R[2, 2], R[0, 1], R[1, 1])
 
 
 @jit

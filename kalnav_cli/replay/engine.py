@@ -17,11 +17,15 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
-from kalnav_cli.core.ekf import covariance_is_valid, predict, project, scalar_update
+from kalnav_cli.core.ekf import PREDICT_WORK_SHAPE, covariance_is_valid, predict, project, scalar_update
 from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import N_STATES
 from kalnav_cli.models.dispatch import measure, usable
 from kalnav_cli.replay import records
+
+#: Spans shorter than this are not propagated (1 ns: readings that fall on an output time but
+#: for floating-point rounding of ``t0 + k * step``); the clock still moves to the target.
+NEGLIGIBLE_SPAN_S = 1e-9
 
 #: Events per compiled call (progress is reported between calls).
 CHUNK_EVENTS = 200_000
@@ -31,21 +35,24 @@ _K_OUT, _ROW, _STATUS, _STATUS_EVENT = range(4)
 
 
 @jit
-def predict_to(x, P, t, target, predict_step_s, q_body):
+def predict_to(x, P, t, target, predict_step_s, q_body, work):
     """Predict in place from time ``t`` to ``target`` in equal sub-steps no longer than the
-    predict step; returns the new time (``t`` when ``target <= t``: only forward)."""
+    predict step; returns the new time (``t`` when ``target <= t``: only forward).
+    ``work`` is the scratch space of :func:`~kalnav_cli.core.ekf.predict`."""
     span = target - t
     if span <= 0.0:
         return t
+    if span < NEGLIGIBLE_SPAN_S:
+        return target  # time stamps equal but for rounding (a reading on an output time)
     n_steps = max(1, int(math.ceil(span / predict_step_s - 1e-9)))
     dt = span / n_steps
     for _ in range(n_steps):
-        predict(x, P, dt, q_body)
+        predict(x, P, dt, q_body, work)
     return target
 
 
 @jit
-def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
+def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
                          state_t, state_x, state_P):
     """Predict through and record every output time before ``t_limit`` (or at it, if inclusive)."""
     n_out = state_t.shape[0]
@@ -54,7 +61,7 @@ def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step
         t_out = t0 + k * output_step_s
         if t_out > t_limit or (t_out == t_limit and not inclusive):
             break
-        clock[0] = predict_to(x, P, clock[0], t_out, predict_step_s, q_body)
+        clock[0] = predict_to(x, P, clock[0], t_out, predict_step_s, q_body, work)
         state_t[k] = t_out
         state_x[k] = x
         state_P[k] = P
@@ -79,6 +86,7 @@ def replay_events(
     place; see :func:`run_filter` for their meaning.
     """
     t0 = clock[1]
+    work = np.empty(PREDICT_WORK_SHAPE)
     H = np.empty(N_STATES)
     ph = np.empty(N_STATES)
     x_w = np.empty(N_STATES)
@@ -88,10 +96,14 @@ def replay_events(
     for e in range(begin, end):
         t_e = event_t[e]
         # Every output time strictly before this event (ties are recorded after the readings).
-        carry[_ROW] = row
-        record_outputs_until(t_e, False, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
-                             state_t, state_x, state_P)
-        clock[0] = predict_to(x, P, clock[0], t_e, predict_step_s, q_body)
+        # (checked here first: a call with this many arrays costs more than the check)
+        if carry[_K_OUT] < state_t.shape[0] and t0 + carry[_K_OUT] * output_step_s < t_e:
+            record_outputs_until(t_e, False, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
+                                 state_t, state_x, state_P)
+        if t_e - clock[0] >= NEGLIGIBLE_SPAN_S:
+            clock[0] = predict_to(x, P, clock[0], t_e, predict_step_s, q_body, work)
+        else:
+            clock[0] = max(clock[0], t_e)
 
         s = event_sensor[e]
         code = sensor_code[s]
@@ -270,7 +282,7 @@ def run_filter(
             break
     else:
         record_outputs_until(t_end, True, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
-                             state_t, state_x, state_P)
+                             np.empty(PREDICT_WORK_SHAPE), state_t, state_x, state_P)
     k_out, row = int(carry[_K_OUT]), int(carry[_ROW])
     out = {"state_t": state_t[:k_out], "state_x": state_x[:k_out], "state_P": state_P[:k_out]}
     out.update({name: column[:row] for name, column in ledger.items()})

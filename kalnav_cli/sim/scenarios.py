@@ -184,5 +184,23 @@ CLEAN = Scenario(
     sensors=sensors_with({}),
 )
 
+#: The performance benchmark's workload (issue: compiled replay loop): one hour of the hilly
+#: route driven three times, with the reference C loop's streams (encoder 100 Hz, AHRS 50 Hz,
+#: steering 20 Hz, GPS 1 Hz: about 616k readings). A 200 Hz grid keeps it quick to make.
+BENCH = Scenario(
+    name="bench",
+    duration_s=3600.0,
+    legs=HILLY.legs * 3,
+    pitch_waves=HILLY.pitch_waves,
+    roll_waves=HILLY.roll_waves,
+    vehicle=SAMPLE_VEHICLE,
+    sensors=tuple(
+        replace(SAMPLE_SENSORS[name], rate_hz=rate, offset_s=offset)
+        for name, rate, offset in (("encoder", 100.0, 0.0), ("steering", 20.0, 0.005),
+                                   ("ahrs", 50.0, 0.01), ("gps", 1.0, 0.0))
+    ),
+    grid_rate_hz=200.0,
+)
+
 #: Built-in scenarios by name.
-SCENARIOS = {scenario.name: scenario for scenario in (URBAN, HILLY, CLEAN)}
+SCENARIOS = {scenario.name: scenario for scenario in (URBAN, HILLY, CLEAN, BENCH)}

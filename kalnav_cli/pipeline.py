@@ -2,11 +2,11 @@
 
 ``kalnav replay`` is a thin wrapper over :func:`replay` and :func:`write_outputs`::
 
-    import kalnav_cli
-    result = kalnav_cli.replay(["sample_logs/urban/log.parquet"])        # built-in config
+    from kalnav_cli.pipeline import replay, write_outputs
+    result = replay(["sample_logs/urban/log.parquet"])                    # built-in config
     result.tables["states"]["x"]                                          # numpy arrays
     result.summary["sensors"]["gps"]["accepted"]
-    kalnav_cli.pipeline.write_outputs(result, "runs/urban")
+    write_outputs(result, "runs/urban")
 """
 
 import math
@@ -15,13 +15,14 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 import kalnav_cli
 from kalnav_cli.config import Config, load_config
+from kalnav_cli.core.chi2 import chi2_quantile
 from kalnav_cli.core.process_noise import body_noise_density
 from kalnav_cli.core.state import STATE_NAMES, UPPER_TRIANGLE, covariance_column
 from kalnav_cli.errors import KalnavError
+from kalnav_cli.health import assess_health
 from kalnav_cli.io.logs import read_logs
 from kalnav_cli.io.writers import write_run
 from kalnav_cli.models.dispatch import MAX_PARAMS, MODEL_MODULES, sensor_parameters
@@ -90,7 +91,7 @@ def build_sensor_table(config: Config) -> SensorTable:
         enabled[i] = sensor.enabled
         if sensor.gate:
             # reject when nu^T S^-1 nu > chi2_inv(p, m) (SPEC 11.4)
-            gate[i, 1:] = chi2.ppf(sensor.gate_probability, np.arange(1, MAX_FIELDS + 1))
+            gate[i, 1:] = chi2_quantile(sensor.gate_probability, np.arange(1, MAX_FIELDS + 1))
     return SensorTable(names, tuple(config.sensors[n].type for n in names), code, dim, params, angle, gate, enabled)
 
 
@@ -118,7 +119,7 @@ def initial_state(config: Config):
 
 
 def process_noise_density(config: Config) -> np.ndarray:
-    """Body-frame spectral densities q from ``[process_noise]`` at the predict step, shape (8,)."""
+    """Body-frame spectral densities q from ``[process_noise]``, shape (8,)."""
     pn = config.process_noise
     return body_noise_density(
         pn.a_max_mps2,
@@ -126,7 +127,7 @@ def process_noise_density(config: Config) -> np.ndarray:
         math.radians(pn.omega_max_degps),
         pn.omega_weights,
         pn.tau_s,
-        config.filter.predict_step_s,
+        pn.sigma_step_s,
     )
 
 
@@ -190,7 +191,8 @@ def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, 
     sensor_fields = {name: SENSOR_TYPES[t].fields for name, t in zip(sensors.names, sensors.types)}
     log = read_logs(log_paths, sensor_fields, tuple(config.inputs.values()), sort=sort)
     if log.t.size == 0:
-        raise KalnavError("no readings in " + ", ".join(str(p) for p in log_paths))
+        found = "; ".join(log.warnings)
+        raise KalnavError("no readings in " + ", ".join(str(p) for p in log_paths) + (f" ({found})" if found else ""))
 
     sensor_index = np.array([sensors.names.index(n) for n in log.sensor_names])[log.sensor]
     z, sigma = measurements(log, sensors, sensor_index)
@@ -240,6 +242,7 @@ def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, 
         "residuals": residual_table(out, log, order, z, sensors, sensor_index),
     }
     summary = build_summary(tables, out, log, sensors, config)
+    summary["health"] = assess_health(summary, tables["residuals"], config.health)
     manifest = build_manifest(config, log, command_line)
     return RunResult(tables, summary, manifest, config)
 

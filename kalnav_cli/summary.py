@@ -7,8 +7,8 @@ Built from the loop's output arrays and the ledger table (numpy/scipy only); ren
 import math
 
 import numpy as np
-from scipy.stats import chi2
 
+from kalnav_cli.core.chi2 import chi2_band
 from kalnav_cli.core.state import IS_ANGLE, STATE_NAMES, STATE_UNITS
 from kalnav_cli.replay import records
 
@@ -35,10 +35,9 @@ def nis_band(total_dof: int, n_readings: int, probability: float = NIS_BAND_PROB
     """Band of the mean NIS of ``n_readings`` consistent readings with ``total_dof`` in all.
 
     The sum of the NIS is chi-square with ``total_dof`` degrees of freedom, so the mean lies in
-    ``chi2.ppf([a, 1 - a], total_dof) / n_readings`` with ``a = (1 - probability) / 2``.
+    ``chi2_band(total_dof, probability) / n_readings``.
     """
-    a = (1.0 - probability) / 2.0
-    lo, hi = chi2.ppf([a, 1.0 - a], total_dof)
+    lo, hi = chi2_band(total_dof, probability)
     return [float(lo / n_readings), float(hi / n_readings)]
 
 
@@ -133,6 +132,25 @@ def _fmt(value, digits=3):
     return f"{value:.{digits}g}" if abs(value) < 1e-3 or abs(value) >= 1e5 else f"{value:.{digits}f}"
 
 
+def _health_markdown(health) -> list:
+    """The Health section: overall verdict and one row per finding (or per sensor without any)."""
+    if health is None:
+        return []
+    lines = [
+        f"## Health: {health['overall']}",
+        "",
+        "| sensor | verdict | check | level | finding |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for name, sensor in health["sensors"].items():
+        verdict = sensor["verdict"] if sensor["verdict"] != "fail" else "**fail**"
+        lines += [f"| {name} | {verdict} | {f['check']} | {f['level']} | {f['message']} |" for f in sensor["findings"]]
+        if not sensor["findings"]:
+            lines.append(f"| {name} | {verdict} | - | - | - |")
+    thresholds = ", ".join(f"{key} = {value:g}" for key, value in health["thresholds"].items())
+    return lines + ["", f"Thresholds ([health]): {thresholds}.", ""]
+
+
 def summary_markdown(summary) -> str:
     """Render the summary as Markdown (angles in degrees)."""
     lines = [
@@ -144,6 +162,7 @@ def summary_markdown(summary) -> str:
         f"({summary['accepted']} accepted, {summary['rejected']} rejected)",
         f"- duplicates: {summary['duplicates']}; rows moved by --sort: {summary['sorted_rows_moved']}",
         "",
+        *_health_markdown(summary.get("health")),
         "## Sensors",
         "",
         "| sensor | type | rows | accepted | rejected (reason: count) | mean NIS | 95% band | in band |",

@@ -11,7 +11,7 @@ STDLIB = set(sys.stdlib_module_names)
 
 #: Layer (first path part below kalnav_cli) -> allowed third-party and kalnav_cli imports.
 RULES = {
-    "core": {"numpy", "kalnav_cli.core", "kalnav_cli.errors"},
+    "core": {"numpy", "scipy", "kalnav_cli.core", "kalnav_cli.errors"},
     "models": {"numpy", "kalnav_cli.core", "kalnav_cli.models", "kalnav_cli.errors"},
     "replay": {"numpy", "kalnav_cli.core", "kalnav_cli.models", "kalnav_cli.replay", "kalnav_cli.errors"},
     "config": {"kalnav_cli.config", "kalnav_cli.errors", "kalnav_cli.models.registry"},
@@ -20,11 +20,20 @@ RULES = {
     "summary.py": {"numpy", "scipy", "kalnav_cli.core", "kalnav_cli.replay"},
     "pipeline.py": {
         "numpy", "scipy", "kalnav_cli", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.models",
-        "kalnav_cli.replay", "kalnav_cli.io", "kalnav_cli.errors", "kalnav_cli.summary",
+        "kalnav_cli.replay", "kalnav_cli.io", "kalnav_cli.errors", "kalnav_cli.summary", "kalnav_cli.health",
+    },
+    "health.py": {"numpy", "kalnav_cli.summary"},
+    "check.py": {
+        "numpy", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io", "kalnav_cli.summary",
+        "kalnav_cli.truth",
     },
     "truth.py": {"numpy", "kalnav_cli.core"},
+    "plots": {
+        "numpy", "matplotlib", "kalnav_cli.io", "kalnav_cli.core", "kalnav_cli.truth",
+        "kalnav_cli.errors", "kalnav_cli.plots",
+    },
     "errors.py": set(),
-    "__init__.py": {"kalnav_cli.pipeline"},
+    "__init__.py": set(),
     "__main__.py": {"kalnav_cli.cli"},
 }
 

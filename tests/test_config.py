@@ -51,7 +51,7 @@ def test_builtin_default_is_the_sample_vehicle():
     assert initial.yaw_rate_degps == 0.0 and initial.sigma_yaw_rate_degps == 2.0
     noise = cfg.process_noise
     assert (noise.a_max_mps2, noise.a_weights) == (1.0, (0.1, 1.0, 0.3))
-    assert (noise.omega_max_degps, noise.omega_weights, noise.tau_s) == (15.0, (0.07, 0.07, 0.25), 1.0)
+    assert (noise.omega_max_degps, noise.omega_weights, noise.tau_s) == (15.0, (0.07, 0.07, 0.25), 0.7)
     assert cfg.vehicle.wheelbase_m == 2.7
     assert list(cfg.sensors) == sorted(SENSOR_TYPES)
     assert all(sensor.type == name and sensor.enabled and sensor.gate and sensor.gate_probability == 0.997
@@ -195,7 +195,7 @@ def test_to_toml_is_deterministic_with_fixed_key_order(tmp_path):
     cfg = load_config(write(tmp_path, shuffled))
     assert cfg.to_toml() == cfg.to_toml() == load_config(write(tmp_path, shuffled, "d.toml")).to_toml()
     data = cfg.to_dict()
-    assert list(data) == ["filter", "process_noise", "vehicle", "sensors", "inputs"]
+    assert list(data) == ["filter", "process_noise", "vehicle", "sensors", "inputs", "health"]
     assert list(data["filter"]) == ["model", "predict_step_s", "output_rate_hz", "initial"]
     assert list(data["sensors"]) == ["a", "b"]
     assert list(data["sensors"]["b"]) == ["type", "enabled", "gate", "gate_probability",
@@ -301,7 +301,7 @@ BAD_CONFIGS = [
     ("[filter]\npredict_step_s = 10.5\n", "filter.predict_step_s: must be in (0, 10], got 10.5"),
     ("[filter]\noutput_rate_hz = nan\n", "filter.output_rate_hz: must be a finite number, got nan"),
     ('[filter]\nmodel = "kelly12"\n', "filter.model: unknown filter model 'kelly12' (known: kelly8)"),
-    ("[gnss]\nrate = 1\n", "gnss: unknown table (known: filter, inputs, process_noise, sensors, vehicle)"),
+    ("[gnss]\nrate = 1\n", "gnss: unknown table (known: filter, health, inputs, process_noise, sensors, vehicle)"),
     ("[filter.initial]\nspeed = 1\n", "filter.initial.speed: unknown key (known in filter.initial: "),
     ("[filter]\ninitial = 3\n", "filter.initial: expected a table, got number 3"),
     ("sensors = [1, 2]\n", "sensors: expected a table, got array of 2"),

@@ -14,7 +14,12 @@ from kalnav_cli.errors import KalnavError
 
 
 class KalnavGroup(click.Group):
-    """Maps :class:`KalnavError` to a one-line message and exit status 1."""
+    """Maps :class:`KalnavError` to a one-line message and exit status 1; keeps the argv given."""
+
+    def parse_args(self, ctx, args):
+        # the arguments as given, for the manifest (sys.argv is not them when called in-process)
+        ctx.meta["kalnav.argv"] = list(args)
+        return super().parse_args(ctx, args)
 
     def invoke(self, ctx):
         try:
@@ -36,11 +41,13 @@ def cli(ctx, debug):
 
 
 def _register():
+    from kalnav_cli.cli.check_cmd import check
     from kalnav_cli.cli.config_cmd import config
+    from kalnav_cli.cli.plot_cmd import plot
     from kalnav_cli.cli.replay_cmd import replay
     from kalnav_cli.cli.simulate_cmd import simulate
 
-    for command in (replay, config, simulate):
+    for command in (replay, config, simulate, check, plot):
         cli.add_command(command)
 
 

@@ -16,20 +16,28 @@ from kalnav_cli.cli.options import config_option, force_option, format_option, o
 @format_option
 @click.option("--sort", is_flag=True, help="Sort each file's rows by time (stable) instead of failing.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress indicator and no result line.")
-def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet):
+@click.option("--strict", is_flag=True, help="Exit with status 1 when the health verdict is fail (outputs are still written).")
+def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, strict):
     """Replay LOGS (CSV or Parquet) through the filter and write a run folder.
 
     The folder gets states, covariance and residuals tables, summary.json, summary.md and
     manifest.json. Events are processed in one total order: time, then sensor type priority,
     then sensor name, then file position on the command line, then row.
     """
+    from kalnav_cli.errors import KalnavError
+    from kalnav_cli.health import failures
     from kalnav_cli.pipeline import replay as run_replay
     from kalnav_cli.pipeline import write_outputs
 
     show_progress = not quiet and sys.stderr.isatty()
     progress = _progress_bar if show_progress else None
     result = run_replay(
-        logs, config_path, overrides, sort=sort, command_line=["kalnav", *sys.argv[1:]], progress=progress
+        logs,
+        config_path,
+        overrides,
+        sort=sort,
+        command_line=["kalnav", *click.get_current_context().meta["kalnav.argv"]],
+        progress=progress,
     )
     if show_progress:
         click.echo("", err=True)
@@ -41,6 +49,9 @@ def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet):
             f"{s['accepted']} accepted, {s['rejected']} rejected; "
             f"{len(s['warnings'])} warning(s); wrote {path}"
         )
+    health = result.summary["health"]
+    if strict and health["overall"] == "fail":
+        raise KalnavError(f"health verdict fail (--strict): {failures(health)} (details in {path}/summary.md)")
 
 
 def _progress_bar(fraction):

@@ -9,7 +9,8 @@ Standard library only (tomllib); the schema lives in :mod:`kalnav_cli.config.sch
 
 from kalnav_cli.config.load import DEFAULT_CONFIG_PATH, load_config
 from kalnav_cli.config.model import (
-    Config, FilterConfig, InitialConfig, InputConfig, ProcessNoiseConfig, SensorConfig, VehicleConfig,
+    Config, FilterConfig, HealthConfig, InitialConfig, InputConfig, ProcessNoiseConfig, SensorConfig,
+    VehicleConfig,
 )
 from kalnav_cli.config.templates import reference_toml, starter_toml
 
@@ -17,6 +18,7 @@ __all__ = [
     "DEFAULT_CONFIG_PATH",
     "Config",
     "FilterConfig",
+    "HealthConfig",
     "InitialConfig",
     "InputConfig",
     "ProcessNoiseConfig",

@@ -44,6 +44,7 @@ class FilterConfig:
 class ProcessNoiseConfig:
     """``[process_noise]``: the per-step process noise parameters of SPEC 5."""
 
+    sigma_step_s: float
     a_max_mps2: float
     a_weights: tuple
     omega_max_degps: float
@@ -56,6 +57,24 @@ class VehicleConfig:
     """``[vehicle]``: vehicle geometry."""
 
     wheelbase_m: float
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """``[health]``: thresholds of the run's health verdict (:mod:`kalnav_cli.health`).
+
+    Rates are fractions of a sensor's used measurement components, ratios are of the mean NIS
+    to its degrees of freedom (applied both ways: above r or below 1/r), silence is in seconds.
+    """
+
+    max_rejection_rate_warn: float
+    max_rejection_rate_fail: float
+    nis_ratio_warn: float
+    nis_ratio_fail: float
+    bias_sigma_multiple: float
+    bias_fraction_of_sigma: float
+    max_silence_s: float
+    inert_gate_ratio: float
 
 
 @dataclass(frozen=True)
@@ -142,6 +161,8 @@ class Config:
         Sensor name -> :class:`SensorConfig`, in sorted-name order.
     inputs : Mapping
         Mapping name -> :class:`InputConfig`, in sorted-name order.
+    health : HealthConfig
+        Thresholds of the health verdict.
     """
 
     source: str = field(compare=False)
@@ -150,6 +171,7 @@ class Config:
     vehicle: VehicleConfig
     sensors: Mapping
     inputs: Mapping
+    health: HealthConfig
 
     def to_dict(self) -> dict:
         """The effective configuration as a nested plain dict in a fixed key order."""
@@ -159,6 +181,7 @@ class Config:
             "vehicle": _plain(self.vehicle),
             "sensors": {name: sensor.to_dict() for name, sensor in self.sensors.items()},
             "inputs": {name: mapping.to_dict() for name, mapping in self.inputs.items()},
+            "health": _plain(self.health),
         }
 
     def to_toml(self) -> str:

@@ -119,8 +119,8 @@ FILTER = Table("filter", "The estimator and its time base.", (
     Key("model", CHOICE, "kelly8", "State-space model of the filter (SPEC 3).",
         choices=("kelly8",), label="filter model"),
     Key("predict_step_s", NUMBER, 0.1,
-        "Nominal predict step T. The process-noise sigmas are per T; longer gaps between "
-        "measurements are propagated in sub-steps no longer than T.",
+        "Longest predict step: gaps between measurements are propagated in sub-steps no longer "
+        "than this, and state rows are written at this step unless output_rate_hz is set.",
         "s", Range(0, 10, low_open=True)),
     Key("output_rate_hz", NUMBER, 0.0,
         "Rate of the output state rows; 0 writes a state row every predict step.", "Hz", ge(0)),
@@ -140,25 +140,56 @@ FILTER_INITIAL = Table("filter.initial", "Initial state and its standard deviati
 ))
 
 PROCESS_NOISE = Table("process_noise", "Per-step process noise of the body-frame model (SPEC 5).", (
-    Key("a_max_mps2", NUMBER, 3.0,
+    Key("sigma_step_s", NUMBER, 0.1,
+        "The cycle T at which Kelly's per-step sigmas below are specified. They are read as "
+        "spectral densities q = sigma(T)^2 / T and integrated over each real step, so the "
+        "tuning does not depend on how finely time is sliced.", "s", Range(0, 10, low_open=True)),
+    Key("a_max_mps2", NUMBER, 1.0,
         "Largest acceleration of the vehicle; must bound the real accelerations.", "m/s^2", gt(0)),
     Key("a_weights", VECTOR3, (0.1, 1.0, 0.3),
         "Weights of a_max along body x, y, z.", "", ge(0)),
     Key("omega_max_degps", NUMBER, 15.0, "Largest angular rate of the vehicle.", "deg/s", gt(0)),
-    Key("omega_weights", VECTOR3, (0.3, 0.3, 1.0),
+    Key("omega_weights", VECTOR3, (0.07, 0.07, 0.25),
         "Weights of omega_max about body x, y, z.", "", ge(0)),
-    Key("tau_s", NUMBER, 1.0, "Time to go from zero to the largest angular rate.", "s", gt(0)),
+    Key("tau_s", NUMBER, 0.7, "Time to go from zero to the largest angular rate.", "s", gt(0)),
 ))
 
 VEHICLE = Table("vehicle", "Vehicle geometry.", (
     Key("wheelbase_m", NUMBER, 2.7, "Distance between the axles (steering model, SPEC 6.5).", "m", gt(0)),
 ))
 
+HEALTH = Table("health", "Thresholds of the health verdict in summary.json (README: Health verdict). "
+               "A sensor's used components are those accepted, gated, not_finite or "
+               "innovation_invalid.", (
+    Key("max_rejection_rate_warn", NUMBER, 0.02,
+        "Warn when more than this fraction of a sensor's used components was rejected (gated, "
+        "not_finite or innovation_invalid).", "", Range(0, 1)),
+    Key("max_rejection_rate_fail", NUMBER, 0.10,
+        "Fail when more than this fraction was rejected; at least max_rejection_rate_warn.", "", Range(0, 1)),
+    Key("nis_ratio_warn", NUMBER, 1.5,
+        "Warn when a sensor's mean NIS is outside its 95% chi-square band and the ratio mean NIS / "
+        "dof is above this or below its inverse; 1 warns whenever the mean NIS leaves the band.", "", ge(1)),
+    Key("nis_ratio_fail", NUMBER, 3.0,
+        "Fail when mean NIS / dof is above this or below its inverse; at least nis_ratio_warn.",
+        "", ge(1)),
+    Key("bias_sigma_multiple", NUMBER, 3.0,
+        "Warn of an innovation bias when a field's |mean innovation| exceeds this many standard "
+        "errors (RMS / sqrt(n)) and bias_fraction_of_sigma of its mean innovation sigma.", "", gt(0)),
+    Key("bias_fraction_of_sigma", NUMBER, 0.1,
+        "The second bias limit, as a fraction of the field's mean innovation sigma.", "", ge(0)),
+    Key("max_silence_s", NUMBER, 10.0,
+        "Warn when a sensor gives no reading for longer than this between the start and the end "
+        "of the run (survey sensors, whose readings are sporadic, are not checked).", "s", gt(0)),
+    Key("inert_gate_ratio", NUMBER, 0.1,
+        "Warn that a sensor's gate is nearly inert when in every field the RMS innovation is below "
+        "this fraction of the mean innovation sigma; 0 turns the check off.", "", Range(0, 1, high_open=True)),
+))
+
 #: The fixed tables, in the order they are written.
-FIXED_TABLES = (FILTER, FILTER_INITIAL, PROCESS_NOISE, VEHICLE)
+FIXED_TABLES = (FILTER, FILTER_INITIAL, PROCESS_NOISE, VEHICLE, HEALTH)
 
 #: Top-level table names, in the order they are written.
-TOP_LEVEL = ("filter", "process_noise", "vehicle", "sensors", "inputs")
+TOP_LEVEL = ("filter", "process_noise", "vehicle", "sensors", "inputs", "health")
 
 SENSORS_DOC = (
     "One table [sensors.<name>] per sensor; <name> uses letters, digits, '_' and '-' and is the "

@@ -11,7 +11,8 @@ from types import MappingProxyType
 
 from kalnav_cli.config import schema
 from kalnav_cli.config.model import (
-    Config, FilterConfig, InitialConfig, InputConfig, ProcessNoiseConfig, SensorConfig, VehicleConfig,
+    Config, FilterConfig, HealthConfig, InitialConfig, InputConfig, ProcessNoiseConfig, SensorConfig,
+    VehicleConfig,
 )
 from kalnav_cli.config.toml_text import key_path
 from kalnav_cli.errors import ConfigError
@@ -36,6 +37,36 @@ def build_config(document: dict, source: str) -> Config:
         On the first unknown key, missing required key, wrong type or out-of-range value.
     """
     return _Validator(source).config(document)
+
+
+def validate_tables(document: dict, tables: tuple, source: str) -> dict:
+    """Validate a TOML document made only of the fixed ``tables`` by the rules of the config.
+
+    For TOML files other than the config (the tolerance files of ``kalnav check``).
+
+    Parameters
+    ----------
+    document : dict
+        As returned by ``tomllib.loads``.
+    tables : tuple of schema.Table
+        Every table the document may hold; a table with sub-tables is listed before them.
+    source : str
+        Starts every error message.
+
+    Returns
+    -------
+    dict
+        Table name (dotted) -> key name -> value, defaults filled in.
+
+    Raises
+    ------
+    ConfigError
+        ``"<source>: <key.path>: <problem>"`` on the first unknown table or key, wrong type or
+        out-of-range value.
+    """
+    validator = _Validator(source)
+    validator.check_known(document, (), tuple(dict.fromkeys(table.parts[0] for table in tables)), "")
+    return validator.fixed_tables(document, tables)
 
 
 def describe(value) -> str:
@@ -64,11 +95,9 @@ class _Validator:
 
     def config(self, document: dict) -> Config:
         self.check_known(document, (), schema.TOP_LEVEL, "")
-        values = {}
-        for table in schema.FIXED_TABLES:
-            subtables = tuple(t.parts[-1] for t in schema.FIXED_TABLES if t.parts[:-1] == table.parts)
-            values[table.name] = self.table(self.subtable(document, table.parts), table.parts,
-                                            table.keys, f" in {table.name}", subtables)
+        values = self.fixed_tables(document, schema.FIXED_TABLES)
+        self.ordered(values["health"], ("health",), "max_rejection_rate_warn", "max_rejection_rate_fail")
+        self.ordered(values["health"], ("health",), "nis_ratio_warn", "nis_ratio_fail")
         sensors = self.sensors(document)
         return Config(
             source=self.source,
@@ -77,7 +106,22 @@ class _Validator:
             vehicle=VehicleConfig(**values["vehicle"]),
             sensors=sensors,
             inputs=self.inputs(document, sensors),
+            health=HealthConfig(**values["health"]),
         )
+
+    def fixed_tables(self, document: dict, tables: tuple) -> dict:
+        """Check each of ``tables`` in ``document``; table name -> key name -> value."""
+        values = {}
+        for table in tables:
+            subtables = tuple(t.parts[-1] for t in tables if t.parts[:-1] == table.parts)
+            values[table.name] = self.table(self.subtable(document, table.parts), table.parts,
+                                            table.keys, f" in {table.name}", subtables)
+        return values
+
+    def ordered(self, values: dict, parts: tuple, low: str, high: str) -> None:
+        """``values[high]`` must not be below ``values[low]`` (keys of the table at ``parts``)."""
+        if values[high] < values[low]:
+            self.fail(parts + (high,), f"must be >= {low} ({values[low]!r}), got {values[high]!r}")
 
     def subtable(self, document: dict, parts: tuple) -> dict:
         """The table at ``parts`` ({} when absent); an error when it is not a table."""

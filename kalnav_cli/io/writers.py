@@ -47,7 +47,7 @@ def write_run(out_dir, tables: dict, documents: dict, fmt="parquet", force=False
         of str; written as ``<name>.parquet`` or ``<name>.csv``.
     documents : dict
         File name -> dict (written as JSON: indent 2, keys in the given order, NaN/inf as
-        null, trailing newline) or str (written as UTF-8 text, unchanged).
+        null, trailing newline), str (written as UTF-8 text, unchanged) or bytes (as they are).
     fmt : str
         ``"parquet"`` or ``"csv"``, for every table.
     force : bool
@@ -68,7 +68,7 @@ def write_run(out_dir, tables: dict, documents: dict, fmt="parquet", force=False
     """
     out_dir = Path(out_dir)
     extension = _extension(fmt)
-    _check_target(out_dir, force, input_paths)
+    check_output_folder(out_dir, force, input_paths)
     _check_names(tables, documents, extension)
     target = out_dir.resolve()
     try:
@@ -106,8 +106,10 @@ def _extension(fmt: str) -> str:
     return TABLE_EXTENSIONS[fmt]
 
 
-def _check_target(out_dir: Path, force: bool, input_paths):
-    """Refuse a target that holds an input, is a file, or is a non-empty folder without force."""
+def check_output_folder(out_dir, force: bool = False, input_paths=()):
+    """Raise :class:`OutputError` if :func:`write_run` would refuse ``out_dir``: it holds an
+    input, is a file, or is a non-empty folder and ``force`` is not set."""
+    out_dir = Path(out_dir)
     target = out_dir.resolve()
     for input_path in input_paths:
         source = Path(input_path).resolve()
@@ -147,12 +149,14 @@ def _swap_in(staging: Path, target: Path):
 
 
 def _document_bytes(name: str, document) -> bytes:
-    """UTF-8 bytes of a text document, or of a dict as JSON (indent 2, NaN/inf -> null)."""
+    """Bytes as they are, UTF-8 bytes of a text document, or of a dict as JSON (indent 2, NaN/inf -> null)."""
+    if isinstance(document, bytes):
+        return document
     if isinstance(document, str):
         return document.encode("utf-8")
     if not isinstance(document, dict):
         kind = type(document).__name__
-        raise OutputError(f"document {name!r}: expected a dict or str, got {kind}")
+        raise OutputError(f"document {name!r}: expected a dict, str or bytes, got {kind}")
     try:
         text = json.dumps(_jsonable(document), indent=2, ensure_ascii=False, allow_nan=False)
     except (TypeError, ValueError) as exc:

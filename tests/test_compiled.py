@@ -1,0 +1,36 @@
+"""The compiled replay loop equals the same source run as plain Python (NUMBA_DISABLE_JIT=1)."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+
+from kalnav_cli.io.writers import read_table, write_table
+from kalnav_cli.pipeline import replay, write_outputs
+from kalnav_cli.sim import simulate
+
+SCRIPT = """
+import sys
+from kalnav_cli.pipeline import replay, write_outputs
+write_outputs(replay([sys.argv[1]]), sys.argv[2])
+"""
+
+
+def test_compiled_and_uncompiled_runs_agree(tmp_path):
+    sim = simulate("clean", 5)
+    keep = sim.log["t"] <= 30.0
+    log = tmp_path / "log.parquet"
+    write_table(log, {k: np.asarray(v)[keep] for k, v in sim.log.items()}, "parquet")
+    write_outputs(replay([log]), tmp_path / "compiled")
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    subprocess.run([sys.executable, "-c", SCRIPT, str(log), str(tmp_path / "python")], env=env, check=True)
+    for table in ("states", "covariance", "residuals"):
+        a = read_table(tmp_path / "compiled" / f"{table}.parquet")
+        b = read_table(tmp_path / "python" / f"{table}.parquet")
+        assert list(a.columns) == list(b.columns)
+        for column in a.columns:
+            if a[column].dtype.kind == "f":
+                np.testing.assert_allclose(a[column], b[column], rtol=1e-10, atol=1e-12, err_msg=f"{table}.{column}")
+            else:
+                assert (a[column] == b[column]).all(), f"{table}.{column}"

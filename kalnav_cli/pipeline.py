@@ -156,6 +156,80 @@ def measurements(log, sensors: SensorTable, sensor_of_row):
     return z, sigma
 
 
+@dataclass(frozen=True)
+class PreparedReplay:
+    """A log read and turned into the replay loop's inputs (see :func:`prepare_replay`).
+
+    Attributes
+    ----------
+    log : LogData
+        The readings as read (file order).
+    sensors : SensorTable
+        The configured sensors.
+    sensor_index : numpy.ndarray of int, shape (n,)
+        Sensor of each reading (file order).
+    z : numpy.ndarray, shape (n, 3)
+        Converted readings (file order).
+    order : numpy.ndarray of int, shape (n,)
+        The total order of events: reading indices in replay order.
+    loop_arguments : tuple
+        The positional arguments of :func:`~kalnav_cli.replay.engine.run_filter`.
+    """
+
+    log: object
+    sensors: SensorTable
+    sensor_index: np.ndarray
+    z: np.ndarray
+    order: np.ndarray
+    loop_arguments: tuple
+
+
+def prepare_replay(log_paths, config: Config, sort=False) -> PreparedReplay:
+    """Read logs and build the replay loop's inputs: readings converted and given sigmas,
+    skipped readings marked, events put in their total order, initial state and noise."""
+    sensors = build_sensor_table(config)
+    if not sensors.names:
+        raise KalnavError(f"{config.source}: no sensors are configured")
+    sensor_fields = {name: SENSOR_TYPES[t].fields for name, t in zip(sensors.names, sensors.types)}
+    log = read_logs(log_paths, sensor_fields, tuple(config.inputs.values()), sort=sort)
+    if log.t.size == 0:
+        found = "; ".join(log.warnings)
+        raise KalnavError("no readings in " + ", ".join(str(p) for p in log_paths) + (f" ({found})" if found else ""))
+
+    sensor_index = np.array([sensors.names.index(n) for n in log.sensor_names])[log.sensor]
+    z, sigma = measurements(log, sensors, sensor_index)
+    skip = np.where(log.duplicate, records.DUPLICATE, 0)
+    skip = np.where(sensors.enabled[sensor_index], skip, records.DISABLED)
+
+    rank = sensor_ranks(list(sensors.code), list(sensors.names))
+    order = event_order(log.t, rank[sensor_index], log.file_index, log.row_index)
+    n_present = np.sum(~np.isnan(z), axis=1)
+    ledger_size = int(np.sum(np.where(n_present == 0, sensors.dim[sensor_index], n_present)))
+
+    x0, P0 = initial_state(config)
+    step = config.filter.predict_step_s
+    output_step = step if config.filter.output_rate_hz == 0 else 1.0 / config.filter.output_rate_hz
+    arguments = (
+        log.t[order],
+        sensor_index[order],
+        z[order],
+        sigma[order],
+        skip[order].astype(np.int64),
+        sensors.code,
+        sensors.dim,
+        sensors.params,
+        sensors.angle,
+        sensors.gate,
+        x0,
+        P0,
+        step,
+        output_step,
+        process_noise_density(config),
+        ledger_size,
+    )
+    return PreparedReplay(log, sensors, sensor_index, z, order, arguments)
+
+
 def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, progress=None) -> RunResult:
     """Replay logs through the filter.
 
@@ -185,47 +259,9 @@ def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, 
     """
     if not isinstance(config, Config):
         config = load_config(config, overrides)
-    sensors = build_sensor_table(config)
-    if not sensors.names:
-        raise KalnavError(f"{config.source}: no sensors are configured")
-    sensor_fields = {name: SENSOR_TYPES[t].fields for name, t in zip(sensors.names, sensors.types)}
-    log = read_logs(log_paths, sensor_fields, tuple(config.inputs.values()), sort=sort)
-    if log.t.size == 0:
-        found = "; ".join(log.warnings)
-        raise KalnavError("no readings in " + ", ".join(str(p) for p in log_paths) + (f" ({found})" if found else ""))
-
-    sensor_index = np.array([sensors.names.index(n) for n in log.sensor_names])[log.sensor]
-    z, sigma = measurements(log, sensors, sensor_index)
-    skip = np.where(log.duplicate, records.DUPLICATE, 0)
-    skip = np.where(sensors.enabled[sensor_index], skip, records.DISABLED)
-
-    rank = sensor_ranks(list(sensors.code), list(sensors.names))
-    order = event_order(log.t, rank[sensor_index], log.file_index, log.row_index)
-    n_present = np.sum(~np.isnan(z), axis=1)
-    ledger_size = int(np.sum(np.where(n_present == 0, sensors.dim[sensor_index], n_present)))
-
-    x0, P0 = initial_state(config)
-    step = config.filter.predict_step_s
-    output_step = step if config.filter.output_rate_hz == 0 else 1.0 / config.filter.output_rate_hz
-    out = run_filter(
-        log.t[order],
-        sensor_index[order],
-        z[order],
-        sigma[order],
-        skip[order].astype(np.int64),
-        sensors.code,
-        sensors.dim,
-        sensors.params,
-        sensors.angle,
-        sensors.gate,
-        x0,
-        P0,
-        step,
-        output_step,
-        process_noise_density(config),
-        ledger_size,
-        progress,
-    )
+    prepared = prepare_replay(log_paths, config, sort=sort)
+    log, sensors, order = prepared.log, prepared.sensors, prepared.order
+    out = run_filter(*prepared.loop_arguments, progress)
     if progress is not None:
         progress(1.0)
     if out["status"] != records.STATUS_OK:
@@ -239,7 +275,7 @@ def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, 
     tables = {
         "states": state_table(out["state_t"], out["state_x"], out["state_P"]),
         "covariance": covariance_table(out["state_t"], out["state_P"]),
-        "residuals": residual_table(out, log, order, z, sensors, sensor_index),
+        "residuals": residual_table(out, log, order, prepared.z, sensors, prepared.sensor_index),
     }
     summary = build_summary(tables, out, log, sensors, config)
     summary["health"] = assess_health(summary, tables["residuals"], config.health)

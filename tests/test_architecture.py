@@ -32,6 +32,10 @@ RULES = {
         "numpy", "matplotlib", "kalnav_cli.io", "kalnav_cli.core", "kalnav_cli.truth",
         "kalnav_cli.errors", "kalnav_cli.plots",
     },
+    "bench.py": {
+        "numpy", "kalnav_cli.config", "kalnav_cli.io", "kalnav_cli.pipeline", "kalnav_cli.replay",
+        "kalnav_cli.sim",
+    },
     "errors.py": set(),
     "__init__.py": set(),
     "__main__.py": {"kalnav_cli.cli"},

@@ -1,0 +1,158 @@
+"""The performance benchmark behind ``kalnav bench``: figures as ratios measured in one run.
+
+Workload (the performance issue's): ``kalnav simulate --scenario bench``, one hour of driving
+with encoder 100 Hz, AHRS 50 Hz, steering 20 Hz and GPS 1 Hz (about 616k readings), replayed
+with the built-in config reduced to those sensors and a 100 Hz predict step. Measured:
+
+* the replay loop alone (best of several passes): measurement events/s and scalar updates/s;
+* the whole ``kalnav replay`` (Parquet in, every output written) in a child process: wall time
+  and peak memory, for Parquet and for CSV output;
+* the first-run compile time (a child process with an empty numba cache);
+* when the reference C loop of ``shared/bench`` is found, its events/s measured alongside, and
+  the ratio.
+
+Timings are never asserted anywhere: the machines are shared and noisy; ratios measured side by
+side are what this reports.
+"""
+
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kalnav_cli.config import load_config
+from kalnav_cli.io.writers import write_table
+from kalnav_cli.pipeline import prepare_replay
+from kalnav_cli.replay import records
+from kalnav_cli.replay.engine import run_filter
+from kalnav_cli.sim import SCENARIOS, simulate
+
+#: Sensors of the workload, and the predict step (s).
+BENCH_SENSORS = ("encoder", "steering", "ahrs", "gps")
+BENCH_PREDICT_STEP_S = 0.01
+
+#: A child process that replays a log and reports its own wall time and peak memory.
+_CHILD = """
+import json, resource, sys, time
+t0 = time.perf_counter()
+from kalnav_cli.pipeline import replay, write_outputs
+write_outputs(replay([sys.argv[1]], sys.argv[2]), sys.argv[3], fmt=sys.argv[4], force=True)
+print(json.dumps({"wall_s": time.perf_counter() - t0,
+                  "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def bench_config_text() -> str:
+    """The built-in config with only the workload's sensors and a 100 Hz predict step."""
+    text = load_config().to_toml()
+    kept, keep = [], True
+    for line in text.splitlines():
+        table = re.match(r"\[sensors\.([A-Za-z0-9_-]+)\]", line)
+        if table:
+            keep = table.group(1) in BENCH_SENSORS
+        elif line.startswith("["):
+            keep = True
+        if keep:
+            kept.append(line)
+    return "\n".join(kept).replace("predict_step_s = 0.1\n", f"predict_step_s = {BENCH_PREDICT_STEP_S}\n") + "\n"
+
+
+def build_workload(work_dir: Path, hours: float = 1.0):
+    """Write ``log.parquet`` (``hours`` of the bench scenario, repeated) and ``bench.toml``."""
+    work_dir.mkdir(parents=True, exist_ok=True)
+    log_path, config_path = work_dir / f"log_{hours:g}h.parquet", work_dir / "bench.toml"
+    config_path.write_text(bench_config_text())
+    if not log_path.exists():
+        one_hour = simulate("bench", 0).log
+        span = SCENARIOS["bench"].duration_s
+        repeats = int(np.ceil(hours))
+        columns = {}
+        for name, values in one_hour.items():
+            values = np.asarray(values)
+            if name == "t":
+                columns[name] = np.concatenate([values + k * span for k in range(repeats)])
+            else:
+                columns[name] = np.concatenate([values] * repeats)
+        keep = columns["t"] <= hours * span
+        write_table(log_path, {k: v[keep] for k, v in columns.items()}, "parquet")
+    return log_path, config_path
+
+
+def time_loop(log_path, config_path, passes: int = 3):
+    """Best loop time over ``passes`` (the first, compiling or loading the cache, is not counted)."""
+    prepared = prepare_replay([log_path], load_config(config_path))
+    out = run_filter(*prepared.loop_arguments)
+    seconds = []
+    for _ in range(passes):
+        start = time.perf_counter()
+        run_filter(*prepared.loop_arguments)
+        seconds.append(time.perf_counter() - start)
+    reasons = out["ledger_reason"]
+    updates = int(np.sum((reasons == records.ACCEPTED) | (reasons == records.GATED)))
+    events = int(prepared.order.size)
+    best = min(seconds)
+    return {"events": events, "scalar_updates": updates, "loop_s": best,
+            "events_per_s": events / best, "updates_per_s": updates / best}
+
+
+def whole_replay(log_path, config_path, out_dir, fmt: str):
+    """Wall time and peak memory of one replay in a child process (cache warm)."""
+    done = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(log_path), str(config_path), str(out_dir), fmt],
+        check=True, capture_output=True, text=True,
+    )
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def compile_time(log_path, config_path, out_dir):
+    """First-run cost of compiling the loop: a replay with an empty numba cache minus a warm one."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        start = time.perf_counter()
+        subprocess.run([sys.executable, "-c", _CHILD, str(log_path), str(config_path), str(out_dir), "parquet"],
+                       check=True, capture_output=True, env=env)
+        cold = time.perf_counter() - start
+    start = time.perf_counter()
+    whole_replay(log_path, config_path, out_dir, "parquet")
+    return cold - (time.perf_counter() - start)
+
+
+def reference_c(reference_dir: Path, work_dir: Path, passes: int = 5):
+    """Events/s of the reference C loop (``run-reference.sh``), or None when it is not there."""
+    script = reference_dir / "run-reference.sh"
+    if not script.is_file():
+        return None
+    env = dict(os.environ, BENCH_WORK=str(work_dir / "reference"))
+    done = subprocess.run(["bash", str(script), str(passes)], check=True, capture_output=True, text=True, env=env)
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
+    """Run the benchmark and ``report`` each line of its account; returns the figures as a dict."""
+    work_dir = Path(work_dir)
+    log_path, config_path = build_workload(work_dir, hours)
+    figures = {"hours": hours}
+    figures["loop"] = loop = time_loop(log_path, config_path, passes)
+    report(f"workload: {hours:g} h, {loop['events']} measurement events, {loop['scalar_updates']} scalar updates")
+    report(f"loop: {loop['loop_s']:.3f} s, {loop['events_per_s'] / 1e6:.2f} M events/s, "
+           f"{loop['updates_per_s'] / 1e6:.2f} M updates/s (best of {passes})")
+    for fmt in ("parquet", "csv"):
+        figures[f"replay_{fmt}"] = whole = whole_replay(log_path, config_path, work_dir / f"out_{fmt}", fmt)
+        report(f"whole replay ({fmt} out): {whole['wall_s']:.2f} s wall, {whole['peak_mib']:.0f} MiB peak")
+    figures["compile_s"] = compile_s = compile_time(log_path, config_path, work_dir / "out_compile")
+    report(f"first-run compile: {compile_s:.1f} s")
+    reference = reference_c(Path(reference_dir), work_dir, 5) if reference_dir else None
+    if reference is None:
+        report("reference C loop: not found (give --reference DIR, the shared/bench folder)")
+    else:
+        figures["reference_c"] = reference
+        c_rate = reference["events_per_s"]
+        report(f"reference C loop: {c_rate / 1e6:.2f} M events/s; kalnav loop is "
+               f"{c_rate / loop['events_per_s']:.1f}x slower (target: within 2x)")
+    return figures

@@ -34,3 +34,20 @@ def test_compiled_and_uncompiled_runs_agree(tmp_path):
                 np.testing.assert_allclose(a[column], b[column], rtol=1e-10, atol=1e-12, err_msg=f"{table}.{column}")
             else:
                 assert (a[column] == b[column]).all(), f"{table}.{column}"
+
+
+def test_cache_is_keyed_by_the_compiled_sources_and_outside_the_package(tmp_path, monkeypatch):
+    """A changed model must not be served from a loop compiled against the old one."""
+    from pathlib import Path
+
+    import kalnav_cli
+    from kalnav_cli.core import jit
+
+    package = Path(kalnav_cli.__file__).resolve().parent
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    cache = Path(jit._cache_dir())
+    assert cache == tmp_path / "kalnav" / f"numba-{jit._source_digest()}" and cache.is_dir()
+    assert package not in cache.parents
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
+    assert jit._cache_dir() == str(tmp_path / "mine")

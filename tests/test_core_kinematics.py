@@ -8,9 +8,9 @@ from numdiff import central_jacobian
 from scipy.integrate import solve_ivp
 
 from kalnav_cli.core.angles import wrap
-from kalnav_cli.core.ekf import PREDICT_WORK_SHAPE
+from kalnav_cli.core.ekf import predict_work
 from kalnav_cli.core.ekf import predict as predict_in_place
-from kalnav_cli.core.kinematics import propagate_exact, state_derivative, system_jacobian
+from kalnav_cli.core.kinematics import F_NONZEROS, propagate_exact, state_derivative, system_jacobian
 from kalnav_cli.core.process_noise import body_noise_density, discrete_process_noise, noise_input_matrix
 from kalnav_cli.core.rotation import euler_from_rotation, euler_rate_matrix, rotation_nav_body
 from kalnav_cli.core.state import IS_ANGLE, PITCH, ROLL, V, WZ, X, Y, YAW
@@ -19,7 +19,7 @@ from kalnav_cli.core.state import IS_ANGLE, PITCH, ROLL, V, WZ, X, Y, YAW
 def predict(x, P, dt, q):
     """Functional form of the in-place predict: returns the predicted (x, P)."""
     x, P = x.copy(), P.copy()
-    predict_in_place(x, P, dt, q, np.empty(PREDICT_WORK_SHAPE))
+    predict_in_place(x, P, dt, q, predict_work())
     return x, P
 
 
@@ -46,6 +46,17 @@ def test_system_jacobian_matches_central_differences(x):
     system_jacobian(x, analytic)
     scale = max(1.0, np.abs(numeric).max())
     assert np.abs(analytic - numeric).max() < 1e-6 * scale
+
+
+def test_system_jacobian_non_zeros_are_the_declared_pattern():
+    """The predict step multiplies only over F_NONZEROS; no other entry may ever be non-zero."""
+    allowed = np.zeros((8, 8), dtype=bool)
+    for i, k in F_NONZEROS:
+        allowed[i, k] = True
+    F = np.empty((8, 8))
+    for x in random_states(40, seed=12):
+        system_jacobian(x, F)
+        assert not np.any(F[~allowed])
 
 
 def test_rotation_matches_spec_product_and_round_trips():
@@ -77,7 +88,7 @@ def test_exact_arc_matches_fine_ode(dt, wz):
     sol = solve_ivp(lambda t, y: state_derivative(y), (0, dt), x0, method="DOP853", rtol=1e-12, atol=1e-12)
     expected = sol.y[:, -1]
     got = x0.copy()
-    propagate_exact(got, dt)
+    propagate_exact(got, dt, rotation_nav_body(x0[PITCH], x0[ROLL], x0[YAW]))
     diff = np.where(IS_ANGLE, wrap(got - expected), got - expected)
     assert np.abs(diff).max() < 1e-9
 
@@ -86,7 +97,7 @@ def test_exact_arc_beats_euler_on_a_turn():
     """SPEC 3.4: V = 8 m/s, beta = 0.35 rad/s; Euler is off by ~1.2 m after 1 s."""
     x0 = np.array([0, 0, 0, 8.0, 0, 0, 0, 0.35])
     exact = x0.copy()
-    propagate_exact(exact, 1.0)
+    propagate_exact(exact, 1.0, rotation_nav_body(0.0, 0.0, 0.0))
     euler = x0 + state_derivative(x0) * 1.0
     sol = solve_ivp(lambda t, y: state_derivative(y), (0, 1.0), x0, rtol=1e-12, atol=1e-12).y[:, -1]
     assert np.hypot(*(exact[X:Y + 1] - sol[X:Y + 1])) < 1e-8

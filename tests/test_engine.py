@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from kalnav_cli.core.ekf import PREDICT_WORK_SHAPE, predict, scalar_update
+from kalnav_cli.core.ekf import predict, predict_work, scalar_update
 from kalnav_cli.core.state import N_STATES, V, WZ, X, Y, YAW
 from kalnav_cli.models.dispatch import MAX_PARAMS, sensor_parameters
 from kalnav_cli.models.registry import SENSOR_TYPES
@@ -163,7 +163,7 @@ def test_long_gap_is_propagated_in_substeps():
     q = np.full(8, 1e-3)
     out = run([(0.0, 0, [np.inf], [1.0]), (10.0, 0, [np.inf], [1.0])], specs, x0=x0, P0=P0, q=q, output_step=10.0)
     x, P = x0.copy(), P0.copy()
-    work = np.empty(PREDICT_WORK_SHAPE)
+    work = predict_work()
     for _ in range(100):
         predict(x, P, 0.1, q, work)
     np.testing.assert_allclose(out["final_x"], x, rtol=1e-12, atol=1e-12)

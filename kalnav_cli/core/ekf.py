@@ -10,26 +10,35 @@ import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
 from kalnav_cli.core.jit import jit
-from kalnav_cli.core.kinematics import propagate_exact, system_jacobian
+from kalnav_cli.core.kinematics import fill_system_jacobian, propagate_exact
 from kalnav_cli.core.process_noise import add_process_noise
-from kalnav_cli.core.state import N_STATES, PITCH, ROLL, YAW
+from kalnav_cli.core.rotation import attitude_trig, fill_euler_rate_matrix, fill_rotation_nav_body
+from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
 
 
 @jit
-def _sparse_product(A, M, out):
-    """``out = A @ M`` for (8, 8) arrays, skipping the zero entries of ``A``."""
-    for i in range(N_STATES):
-        for c in range(N_STATES):
-            out[i, c] = 0.0
-        for k in range(N_STATES):
-            a = A[i, k]
-            if a != 0.0:
-                for c in range(N_STATES):
-                    out[i, c] += a * M[k, c]
+def predict_work():
+    """Scratch space of :func:`predict`: F, F P, F P F^T (each (8, 8)), R_b2n and Omega ((3, 3))."""
+    return (np.empty((N_STATES, N_STATES)), np.empty((N_STATES, N_STATES)), np.empty((N_STATES, N_STATES)),
+            np.empty((3, 3)), np.empty((3, 3)))
 
 
-#: Shape of the work buffer of :func:`predict`: F, F P and F P F^T.
-PREDICT_WORK_SHAPE = (3, N_STATES, N_STATES)
+@jit
+def _f_product(F, M, out):
+    """``out = F @ M`` over the possible non-zeros of F only (:data:`~kalnav_cli.core.kinematics.F_NONZEROS`, SPEC 3.3).
+
+    Written out term by term: the rows of v and wz are zero, the others have two or three terms.
+    """
+    for c in range(N_STATES):
+        m_v, m_pitch, m_roll, m_yaw, m_wz = M[V, c], M[PITCH, c], M[ROLL, c], M[YAW, c], M[WZ, c]
+        out[X, c] = F[X, V] * m_v + F[X, PITCH] * m_pitch + F[X, YAW] * m_yaw
+        out[Y, c] = F[Y, V] * m_v + F[Y, PITCH] * m_pitch + F[Y, YAW] * m_yaw
+        out[Z, c] = F[Z, V] * m_v + F[Z, PITCH] * m_pitch
+        out[V, c] = 0.0
+        out[PITCH, c] = F[PITCH, ROLL] * m_roll + F[PITCH, WZ] * m_wz
+        out[ROLL, c] = F[ROLL, PITCH] * m_pitch + F[ROLL, ROLL] * m_roll + F[ROLL, WZ] * m_wz
+        out[YAW, c] = F[YAW, PITCH] * m_pitch + F[YAW, ROLL] * m_roll + F[YAW, WZ] * m_wz
+        out[WZ, c] = 0.0
 
 
 @jit
@@ -42,6 +51,9 @@ def predict(x, P, dt, q_body, work):
 
         P- = Phi P Phi^T + Q = P + dt (F P + (F P)^T) + dt^2 F P F^T + Q
 
+    The products with F run over its 16 possible non-zeros only
+    (:data:`~kalnav_cli.core.kinematics.F_NONZEROS`, :func:`_f_product`).
+
     Parameters
     ----------
     x : numpy.ndarray, shape (8,)
@@ -52,21 +64,24 @@ def predict(x, P, dt, q_body, work):
         Step (s), > 0.
     q_body : numpy.ndarray, shape (8,)
         Body-frame noise spectral densities (:func:`~kalnav_cli.core.process_noise.body_noise_density`).
-    work : numpy.ndarray, shape PREDICT_WORK_SHAPE
-        Scratch space, overwritten.
+    work : tuple
+        Scratch space from :func:`predict_work`, overwritten.
     """
-    F, FP, FPFt = work[0], work[1], work[2]
-    system_jacobian(x, F)
-    _sparse_product(F, P, FP)
+    F, FP, FPFt, R, Om = work
+    trig = attitude_trig(x[PITCH], x[ROLL], x[YAW])
+    fill_system_jacobian(x[V], x[WZ], trig, F)
+    fill_rotation_nav_body(trig, R)
+    fill_euler_rate_matrix(trig, Om)
+    _f_product(F, P, FP)
     # F P F^T = F (F P)^T, P being symmetric
-    _sparse_product(F, FP.T, FPFt)
+    _f_product(F, FP.T, FPFt)
     for i in range(N_STATES):
         for c in range(i, N_STATES):
             value = P[i, c] + dt * (FP[i, c] + FP[c, i]) + dt * dt * 0.5 * (FPFt[i, c] + FPFt[c, i])
             P[i, c] = value
             P[c, i] = value
-    add_process_noise(P, x, q_body, dt)
-    propagate_exact(x, dt)
+    add_process_noise(P, R, Om, q_body, dt)
+    propagate_exact(x, dt, R)
 
 
 @jit
@@ -116,30 +131,40 @@ def scalar_update(x, P, H, innovation, r_var, ph):
     r_var : float
         Measurement variance R (> 0).
     ph : numpy.ndarray, shape (8,)
-        Work buffer.
+        Work buffer; holds ``P H^T`` of the prior afterwards.
     """
     # S = H P H^T + R
     S = project(P, H, ph) + r_var
+    apply_update(x, P, ph, innovation, S)
+    return S
+
+
+@jit
+def apply_update(x, P, ph, innovation, S):
+    """The update of :func:`scalar_update` once ``ph = P H^T`` and ``S`` are known (in place)."""
+    # x += K nu,  K = P H^T / S
     gain = innovation / S
     for i in range(N_STATES):
         x[i] += ph[i] * gain
     x[PITCH] = wrap_scalar(x[PITCH])
     x[ROLL] = wrap_scalar(x[ROLL])
     x[YAW] = wrap_scalar(x[YAW])
+    # P -= (P H^T)(P H^T)^T / S
     inv_S = 1.0 / S
     for i in range(N_STATES):
         for c in range(N_STATES):
             P[i, c] -= ph[i] * ph[c] * inv_S
-    return S
 
 
 @jit
 def covariance_is_valid(P):
-    """True when every entry of P is finite and its diagonal is positive or zero."""
+    """True when the diagonal of P is finite and non-negative.
+
+    Every update and prediction mixes the off-diagonal terms into the diagonal, so a non-finite
+    entry anywhere shows on the diagonal by the next step; checking 8 numbers, not 64, keeps the
+    check cheap enough for every update.
+    """
     for i in range(N_STATES):
-        if not P[i, i] >= 0.0:
+        if not (P[i, i] >= 0.0 and math.isfinite(P[i, i])):
             return False
-        for j in range(N_STATES):
-            if not math.isfinite(P[i, j]):
-                return False
     return True

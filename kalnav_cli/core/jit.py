@@ -1,12 +1,53 @@
 """The compiler of the replay loop.
 
 Every function the loop calls is decorated with :func:`jit`: numba's ``njit`` with an on-disk
-cache (next to the module, or numba's per-user cache directory when the install location is
-read-only). Set ``NUMBA_DISABLE_JIT=1`` to run the very same source as plain Python; the tests
+cache. Set ``NUMBA_DISABLE_JIT=1`` to run the very same source as plain Python; the tests
 compare the two. This module is the only place numba is imported.
+
+Numba invalidates a cached function only when *its own* file changes, not when a function it
+calls (in another file) does, so a cache could serve a loop compiled against old models. The
+cache therefore lives in a folder named after a digest of every compiled module's source:
+``$XDG_CACHE_HOME/kalnav/numba-<digest>`` (``~/.cache`` by default; the temp folder when that
+is not writable), or ``$NUMBA_CACHE_DIR`` when the user sets it. A read-only install location
+is never written to.
 """
 
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
 import numba
+
+#: Packages whose functions are compiled (their sources make the cache digest).
+COMPILED_PACKAGES = ("core", "models", "replay")
+
+
+def _source_digest() -> str:
+    package = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for name in COMPILED_PACKAGES:
+        for path in sorted((package / name).glob("*.py")):
+            digest.update(path.name.encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _cache_dir() -> str:
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return os.environ["NUMBA_CACHE_DIR"]
+    leaf = Path("kalnav") / f"numba-{_source_digest()}"
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    for root in (base, Path(tempfile.gettempdir())):
+        try:
+            (root / leaf).mkdir(parents=True, exist_ok=True)
+            return str(root / leaf)
+        except OSError:
+            continue
+    return str(Path(tempfile.gettempdir()) / leaf)
+
+
+numba.config.CACHE_DIR = _cache_dir()
 
 
 def jit(func):

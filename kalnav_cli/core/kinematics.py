@@ -10,7 +10,7 @@ import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
 from kalnav_cli.core.jit import jit
-from kalnav_cli.core.rotation import euler_from_entries, rotation_nav_body
+from kalnav_cli.core.rotation import attitude_trig, euler_from_entries
 from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
 
 #: Below this turn angle (rad) over a step, the arc uses its Taylor series (SPEC 3.4).
@@ -46,6 +46,17 @@ def state_derivative(x: np.ndarray) -> np.ndarray:
     return xdot
 
 
+#: The entries of F that can be non-zero (row, column); rows v and wz are zero (SPEC 3.3).
+F_NONZEROS = (
+    (X, V), (X, PITCH), (X, YAW),
+    (Y, V), (Y, PITCH), (Y, YAW),
+    (Z, V), (Z, PITCH),
+    (PITCH, ROLL), (PITCH, WZ),
+    (ROLL, PITCH), (ROLL, ROLL), (ROLL, WZ),
+    (YAW, PITCH), (YAW, ROLL), (YAW, WZ),
+)
+
+
 @jit
 def system_jacobian(x, F):
     """System Jacobian ``F = df/dx`` (seed 6.3.2 with the z row corrected, SPEC 3.3 / E1).
@@ -56,10 +67,14 @@ def system_jacobian(x, F):
     F : numpy.ndarray, shape (8, 8)
         Filled with the Jacobian (every entry written).
     """
-    cth, sth, tth = math.cos(x[PITCH]), math.sin(x[PITCH]), math.tan(x[PITCH])
-    cph, sph = math.cos(x[ROLL]), math.sin(x[ROLL])
-    cps, sps = math.cos(x[YAW]), math.sin(x[YAW])
-    v, wz = x[V], x[WZ]
+    fill_system_jacobian(x[V], x[WZ], attitude_trig(x[PITCH], x[ROLL], x[YAW]), F)
+
+
+@jit
+def fill_system_jacobian(v, wz, trig, F):
+    """:func:`system_jacobian` from the speed, the yaw rate and :func:`~kalnav_cli.core.rotation.attitude_trig`."""
+    cth, sth, cph, sph, cps, sps = trig
+    tth = sth / cth
     F[:, :] = 0.0
     F[X, V] = -sps * cth
     F[X, PITCH] = v * sps * sth
@@ -80,7 +95,7 @@ def system_jacobian(x, F):
 
 
 @jit
-def propagate_exact(x, dt):
+def propagate_exact(x, dt, R_nav_body):
     """Propagate the state in place over ``dt`` along the exact circular arc about body z (SPEC 3.4).
 
     With ``a = wz dt`` and body displacement per unit speed
@@ -94,7 +109,10 @@ def propagate_exact(x, dt):
         State, replaced by the propagated state.
     dt : float
         Step in seconds (>= 0).
+    R_nav_body : numpy.ndarray, shape (3, 3)
+        ``R_b2n`` at ``x`` (:func:`~kalnav_cli.core.rotation.rotation_nav_body`).
     """
+    R = R_nav_body
     v, wz = x[V], x[WZ]
     turn = wz * dt
     if abs(turn) > SMALL_TURN_RAD:
@@ -105,7 +123,6 @@ def propagate_exact(x, dt):
         c, s = 1.0, turn
         u_right = -wz * dt * dt / 2.0 + wz**3 * dt**4 / 24.0
         u_forward = dt - wz * wz * dt**3 / 6.0
-    R = rotation_nav_body(x[PITCH], x[ROLL], x[YAW])
     # r_k+1 = r_k + V R_k u  (u has no z component)
     for i in range(3):
         x[X + i] += v * (R[i, 0] * u_right + R[i, 1] * u_forward)

@@ -73,28 +73,27 @@ def noise_input_matrix(x):
 
 
 @jit
-def add_process_noise(P, x, q_body, dt):
-    """``P += Gamma(x) diag(q dt) Gamma(x)^T`` in place, block by block (Gamma is block-diagonal).
+def add_process_noise(P, R_nav_body, Omega, q_body, dt):
+    """``P += Gamma diag(q dt) Gamma^T`` in place, block by block (Gamma is block-diagonal).
 
     Parameters
     ----------
     P : numpy.ndarray, shape (8, 8)
         Covariance, updated in place (stays exactly symmetric).
-    x : numpy.ndarray, shape (8,)
+    R_nav_body, Omega : numpy.ndarray, shape (3, 3)
+        The position and attitude blocks of Gamma at the prior state (:func:`noise_input_matrix`).
     q_body : numpy.ndarray, shape (8,)
         Spectral densities (:func:`body_noise_density`).
     dt : float
         Step (s).
     """
-    R = rotation_nav_body(x[PITCH], x[ROLL], x[YAW])
-    Om = euler_rate_matrix(x[PITCH], x[ROLL])
     for i in range(3):
         for j in range(i, 3):
             q_pos = 0.0
             q_att = 0.0
             for k in range(3):
-                q_pos += R[i, k] * R[j, k] * q_body[X + k]
-                q_att += Om[i, k] * Om[j, k] * q_body[PITCH + k]
+                q_pos += R_nav_body[i, k] * R_nav_body[j, k] * q_body[X + k]
+                q_att += Omega[i, k] * Omega[j, k] * q_body[PITCH + k]
             P[X + i, X + j] += q_pos * dt
             P[PITCH + i, PITCH + j] += q_att * dt
             if j != i:
@@ -108,5 +107,5 @@ def add_process_noise(P, x, q_body, dt):
 def discrete_process_noise(x, q_body, dt):
     """Process noise covariance over a step, ``Q = Gamma(x) diag(q dt) Gamma(x)^T``, shape (8, 8)."""
     Q = np.zeros((N_STATES, N_STATES))
-    add_process_noise(Q, x, q_body, dt)
+    add_process_noise(Q, rotation_nav_body(x[PITCH], x[ROLL], x[YAW]), euler_rate_matrix(x[PITCH], x[ROLL]), q_body, dt)
     return Q

@@ -21,10 +21,24 @@ def rotation_nav_body(pitch: float, roll: float, yaw: float) -> np.ndarray:
     numpy.ndarray, shape (3, 3)
         Columns are the body x (right), y (forward) and z (up) axes in nav coordinates.
     """
-    cth, sth = math.cos(pitch), math.sin(pitch)
-    cph, sph = math.cos(roll), math.sin(roll)
-    cps, sps = math.cos(yaw), math.sin(yaw)
     R = np.empty((3, 3))
+    fill_rotation_nav_body(attitude_trig(pitch, roll, yaw), R)
+    return R
+
+
+@jit
+def attitude_trig(pitch, roll, yaw):
+    """``(cth, sth, cph, sph, cps, sps)``: cosine and sine of pitch, roll and yaw.
+
+    The replay loop computes them once per step and hands them to every matrix of the step.
+    """
+    return math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll), math.cos(yaw), math.sin(yaw)
+
+
+@jit
+def fill_rotation_nav_body(trig, R):
+    """Write :func:`rotation_nav_body` into ``R``, shape (3, 3), from :func:`attitude_trig`."""
+    cth, sth, cph, sph, cps, sps = trig
     R[0, 0] = cps * cph - sps * sth * sph
     R[0, 1] = -sps * cth
     R[0, 2] = cps * sph + sps * sth * cph
@@ -34,7 +48,6 @@ def rotation_nav_body(pitch: float, roll: float, yaw: float) -> np.ndarray:
     R[2, 0] = -cth * sph
     R[2, 1] = sth
     R[2, 2] = cth * cph
-    return R
 
 
 @jit
@@ -68,9 +81,18 @@ def euler_rate_matrix(pitch: float, roll: float) -> np.ndarray:
     -------
     numpy.ndarray, shape (3, 3)
     """
-    cth, tth = math.cos(pitch), math.tan(pitch)
-    cph, sph = math.cos(roll), math.sin(roll)
-    Om = np.zeros((3, 3))
+    Om = np.empty((3, 3))
+    fill_euler_rate_matrix(attitude_trig(pitch, roll, 0.0), Om)
+    return Om
+
+
+@jit
+def fill_euler_rate_matrix(trig, Om):
+    """Write :func:`euler_rate_matrix` into ``Om``, shape (3, 3), from :func:`attitude_trig`."""
+    cth, sth, cph, sph, _, _ = trig
+    tth = sth / cth
+    Om[0, 1] = 0.0
+    Om[2, 1] = 0.0
     Om[0, 0] = cph
     Om[0, 2] = sph
     Om[1, 0] = sph * tth
@@ -78,7 +100,6 @@ def euler_rate_matrix(pitch: float, roll: float) -> np.ndarray:
     Om[1, 2] = -cph * tth
     Om[2, 0] = -sph / cth
     Om[2, 2] = cph / cth
-    return Om
 
 
 @jit

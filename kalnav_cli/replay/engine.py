@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
-from kalnav_cli.core.ekf import PREDICT_WORK_SHAPE, covariance_is_valid, predict, project, scalar_update
+from kalnav_cli.core.ekf import apply_update, covariance_is_valid, predict, predict_work, project, scalar_update
 from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import N_STATES
 from kalnav_cli.models.dispatch import measure, usable
@@ -86,12 +86,14 @@ def replay_events(
     place; see :func:`run_filter` for their meaning.
     """
     t0 = clock[1]
-    work = np.empty(PREDICT_WORK_SHAPE)
+    work = predict_work()
     H = np.empty(N_STATES)
     ph = np.empty(N_STATES)
     x_w = np.empty(N_STATES)
     P_w = np.empty((N_STATES, N_STATES))
     comps = np.empty(3, dtype=np.int64)
+    nu_prior = np.empty(3)
+    s_prior = np.empty(3)
     row = carry[_ROW]
     for e in range(begin, end):
         t_e = event_t[e]
@@ -143,37 +145,51 @@ def replay_events(
                 nu = z_c - h
                 if sensor_angle[s, c]:
                     nu = wrap_scalar(nu)
+                s_c = project(P, H, ph) + event_sigma[e, c] ** 2
                 led_pred[row] = h
                 led_innov[row] = nu
-                led_sigma[row] = math.sqrt(max(project(P, H, ph) + event_sigma[e, c] ** 2, 0.0))
+                led_sigma[row] = math.sqrt(max(s_c, 0.0))
                 comps[n_valid] = c
+                nu_prior[n_valid] = nu
+                s_prior[n_valid] = s_c
                 n_valid += 1
             row += 1
         if n_valid == 0:
             continue
 
-        # Sequential scalar updates on a working copy; the reading is kept or gated as a whole.
-        x_w[:] = x
-        P_w[:] = P
         nis = 0.0
         valid = True
-        for i in range(n_valid):
-            c = comps[i]
-            h = measure(code, c, x_w, params, H)
-            nu = event_z[e, c] - h
-            if sensor_angle[s, c]:
-                nu = wrap_scalar(nu)
-            S = scalar_update(x_w, P_w, H, nu, event_sigma[e, c] ** 2, ph)
-            if not (S > 0.0 and math.isfinite(S) and math.isfinite(nu)):
-                valid = False
-                break
-            # joint NIS = sum of sequential nu_i^2 / S_i
-            nis += nu * nu / S
+        if n_valid == 1:
+            # One component: its prior innovation is the sequential one, so the reading is gated
+            # before it is applied, with the P H^T already formed (``ph``, for the last measure).
+            nu = nu_prior[0]
+            S = s_prior[0]
+            valid = S > 0.0 and math.isfinite(S) and math.isfinite(nu)
+            nis = nu * nu / S if valid else np.nan
+            accepted = valid and nis <= sensor_gate[s, 1]
+            if accepted:
+                apply_update(x, P, ph, nu, S)
+        else:
+            # Sequential scalar updates on a working copy; the reading is kept or gated as a whole.
+            x_w[:] = x
+            P_w[:] = P
+            for i in range(n_valid):
+                c = comps[i]
+                h = measure(code, c, x_w, params, H)
+                nu = event_z[e, c] - h
+                if sensor_angle[s, c]:
+                    nu = wrap_scalar(nu)
+                S = scalar_update(x_w, P_w, H, nu, event_sigma[e, c] ** 2, ph)
+                if not (S > 0.0 and math.isfinite(S) and math.isfinite(nu)):
+                    valid = False
+                    break
+                # joint NIS = sum of sequential nu_i^2 / S_i
+                nis += nu * nu / S
+            accepted = valid and nis <= sensor_gate[s, n_valid]
+            if accepted:
+                x[:] = x_w
+                P[:] = P_w
         gate = sensor_gate[s, n_valid]
-        accepted = valid and nis <= gate
-        if accepted:
-            x[:] = x_w
-            P[:] = P_w
         for r in range(first_row, row):
             if led_reason[r] != 0:
                 continue
@@ -282,7 +298,7 @@ def run_filter(
             break
     else:
         record_outputs_until(t_end, True, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
-                             np.empty(PREDICT_WORK_SHAPE), state_t, state_x, state_P)
+                             predict_work(), state_t, state_x, state_P)
     k_out, row = int(carry[_K_OUT]), int(carry[_ROW])
     out = {"state_t": state_t[:k_out], "state_x": state_x[:k_out], "state_P": state_P[:k_out]}
     out.update({name: column[:row] for name, column in ledger.items()})

@@ -380,3 +380,14 @@ def test_a_run_folder_missing_a_table_or_column_is_named(run_dir, drive, tmp_pat
     write_table(truth, {"t": np.array([1.0, 1.0]), **later}, "csv")
     with pytest.raises(LogFormatError, match="truth.csv: row 2: column 't' does not increase"):
         load_run(run_dir, truth)
+
+
+def test_bands_break_at_a_pause_in_the_readings():
+    """A GPS outage leaves a gap in the innovation band instead of a bridge across it."""
+    from kalnav_cli.plots.artists import break_at_gaps
+
+    t = np.concatenate([np.arange(0.0, 10.0), np.arange(130.0, 140.0)])
+    t_out, v_out = break_at_gaps(t, np.ones(t.size))
+    assert np.isnan(t_out[10]) and np.isnan(v_out[10]) and t_out.size == t.size + 1
+    t_same, _ = break_at_gaps(np.arange(0.0, 20.0), np.ones(20))
+    assert not np.isnan(t_same).any()

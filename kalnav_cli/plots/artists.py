@@ -75,6 +75,21 @@ def break_at_wraps(t_s, angle_deg):
     return np.insert(t_s, cut, np.nan), np.insert(angle_deg, cut, np.nan)
 
 
+#: A gap between readings longer than this many median intervals breaks a band or line.
+GAP_FACTOR = 10.0
+
+
+def break_at_gaps(t_s, *values):
+    """The points with a NaN inserted wherever readings pause for more than :data:`GAP_FACTOR`
+    median intervals (a GPS outage), so a band or line is not bridged across the gap.
+    Returns the new ``(t, *values)`` arrays."""
+    dt = np.diff(t_s)
+    if dt.size == 0:
+        return (t_s, *values)
+    cut = np.flatnonzero(dt > GAP_FACTOR * max(float(np.median(dt)), 1e-9)) + 1
+    return (np.insert(t_s, cut, np.nan), *(np.insert(v, cut, np.nan) for v in values))
+
+
 def true_spans(t_s, flag):
     """``(start, end)`` times of each run of True in ``flag`` (end = the run's last time)."""
     padded = np.concatenate([[False], np.asarray(flag, dtype=bool), [False]])

@@ -8,7 +8,7 @@ import numpy as np
 from kalnav_cli.core.chi2 import chi2_band
 from kalnav_cli.core.state import N_STATES, STATE_NAMES
 from kalnav_cli.plots import ledger
-from kalnav_cli.plots.artists import REASON_MARKERS, STATE_COLOR, annotate, finish
+from kalnav_cli.plots.artists import REASON_MARKERS, STATE_COLOR, annotate, break_at_gaps, finish
 from kalnav_cli.plots.units import axis_label, display
 from kalnav_cli.truth import covariance_matrices, nees, state_errors
 
@@ -81,9 +81,10 @@ def plot_innovations(ax, residuals, sensor: str, field: str) -> list:
     t, ok = rows["t"], rows["accepted"]
     innovation = rows["innovation"] * scale
     band = 2.0 * rows["innovation_sigma"] * scale
-    # NaN sigma (readings not tested) leaves a gap in the band rather than bridging it
+    # NaN sigma (readings not tested) and pauses in the readings leave gaps in the band
     if np.isfinite(band).any():
-        ax.fill_between(t, -band, band, facecolor="0.85", edgecolor="0.55", lw=0.4, label="+-2 innovation sigma")
+        t_band, band = break_at_gaps(t, band)
+        ax.fill_between(t_band, -band, band, facecolor="0.85", edgecolor="0.55", lw=0.4, label="+-2 innovation sigma")
     ax.plot(t[ok], innovation[ok], ".", ms=2, color=STATE_COLOR, label=f"accepted ({int(ok.sum())})", rasterized=True)
     limit = _robust_limit(0.999, innovation[ok], band)
     _mark_rejections(ax, t[~ok], innovation[~ok], rows["reason"][~ok], limit)

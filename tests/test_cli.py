@@ -847,3 +847,21 @@ def test_the_package_exports_no_replay_function_that_its_subpackage_would_shadow
 def test_manifest_records_the_command_line_given(baseline, real_log):
     out = baseline["out"]
     assert baseline["manifest"]["command_line"] == ["kalnav", "replay", str(real_log), "--out", str(out), "-q"]
+
+
+def test_progress_bar_is_quiet_for_short_replays_and_draws_for_long_ones(capsys, monkeypatch):
+    from kalnav_cli.cli import replay_cmd
+
+    clock = [100.0]
+    monkeypatch.setattr(replay_cmd.time, "monotonic", lambda: clock[0])
+    bar = replay_cmd.ProgressBar()
+    bar(0.5)
+    bar.close()
+    assert capsys.readouterr().err == ""
+    bar = replay_cmd.ProgressBar()
+    clock[0] += 1.5
+    bar(0.25)
+    bar(1.0)
+    bar.close()
+    err = capsys.readouterr().err
+    assert " 25.0%" in err and "100.0%" in err and err.endswith("\n")

@@ -1,6 +1,7 @@
 """``kalnav replay LOG... --out DIR``: pipeline.replay, then pipeline.write_outputs."""
 
 import sys
+import time
 
 import click
 
@@ -29,8 +30,7 @@ def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, stric
     from kalnav_cli.pipeline import replay as run_replay
     from kalnav_cli.pipeline import write_outputs
 
-    show_progress = not quiet and sys.stderr.isatty()
-    progress = _progress_bar if show_progress else None
+    progress = ProgressBar() if not quiet and sys.stderr.isatty() else None
     result = run_replay(
         logs,
         config_path,
@@ -39,8 +39,8 @@ def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, stric
         command_line=["kalnav", *click.get_current_context().meta["kalnav.argv"]],
         progress=progress,
     )
-    if show_progress:
-        click.echo("", err=True)
+    if progress is not None:
+        progress.close()
     path = write_outputs(result, out_dir, fmt=fmt, force=force, input_paths=logs)
     if not quiet:
         s = result.summary
@@ -54,7 +54,28 @@ def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, stric
         raise KalnavError(f"health verdict fail (--strict): {failures(health)} (details in {path}/summary.md)")
 
 
-def _progress_bar(fraction):
-    width = 40
-    filled = int(round(fraction * width))
-    click.echo(f"\rreplaying [{'#' * filled}{'.' * (width - filled)}] {fraction * 100:5.1f}%", err=True, nl=False)
+class ProgressBar:
+    """A bar on stderr for replays that run longer than :attr:`DELAY_S` (short ones stay quiet).
+
+    Wall-clock time decides only whether the bar is drawn; nothing of it reaches the outputs.
+    """
+
+    DELAY_S = 1.0
+    WIDTH = 40
+
+    def __init__(self):
+        self.start = time.monotonic()
+        self.shown = False
+
+    def __call__(self, fraction):
+        if not self.shown and time.monotonic() - self.start < self.DELAY_S:
+            return
+        self.shown = True
+        filled = int(round(fraction * self.WIDTH))
+        bar = "#" * filled + "." * (self.WIDTH - filled)
+        click.echo(f"\rreplaying [{bar}] {fraction * 100:5.1f}%", err=True, nl=False)
+
+    def close(self):
+        """End the bar's line, if it was drawn."""
+        if self.shown:
+            click.echo("", err=True)

@@ -28,7 +28,7 @@ from kalnav_cli.replay import records
 NEGLIGIBLE_SPAN_S = 1e-9
 
 #: Events per compiled call (progress is reported between calls).
-CHUNK_EVENTS = 200_000
+CHUNK_EVENTS = 50_000
 
 # Slots of the integer carry vector.
 _K_OUT, _ROW, _STATUS, _STATUS_EVENT = range(4)

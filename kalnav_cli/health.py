@@ -86,7 +86,8 @@ def assess_health(summary: dict, residuals, thresholds) -> dict:
         if not sensor["enabled"]:
             sensors[name] = {"verdict": "disabled", "findings": []}
             continue
-        rows = {key: column[columns["sensor"] == name] for key, column in columns.items()}
+        mine = columns["sensor"] == name
+        rows = {key: column[mine] for key, column in columns.items()}
         findings = [
             finding
             for check in (_rejection_rate, _nis, _bias, _silence, _inert_gate)

@@ -277,7 +277,7 @@ def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, 
         "covariance": covariance_table(out["state_t"], out["state_P"]),
         "residuals": residual_table(out, log, order, prepared.z, sensors, prepared.sensor_index),
     }
-    summary = build_summary(tables, out, log, sensors, config)
+    summary = build_summary(tables, out, log, sensors)
     summary["health"] = assess_health(summary, tables["residuals"], config.health)
     manifest = build_manifest(config, log, command_line)
     return RunResult(tables, summary, manifest, config)

@@ -41,7 +41,7 @@ def nis_band(total_dof: int, n_readings: int, probability: float = NIS_BAND_PROB
     return [float(lo / n_readings), float(hi / n_readings)]
 
 
-def _sensor_summary(index, name, type_name, enabled, res, out, n_rows):
+def _sensor_summary(name, type_name, enabled, res, out, n_rows):
     mine = res["sensor"] == name
     reasons = res["reason"][mine]
     accepted = res["accepted"][mine]
@@ -85,7 +85,7 @@ def _sensor_summary(index, name, type_name, enabled, res, out, n_rows):
     return summary
 
 
-def build_summary(tables, out, log, sensors, config):
+def build_summary(tables, out, log, sensors):
     """Summary document of a run (see module docstring); deterministic, JSON-serialisable."""
     res = tables["residuals"]
     states = tables["states"]
@@ -119,7 +119,7 @@ def build_summary(tables, out, log, sensors, config):
         "final_state": {n: float(v) for n, v in zip(STATE_NAMES, out["final_x"])},
         "final_sigma": {n: float(v) for n, v in zip(STATE_NAMES, final_sigma)},
         "sensors": {
-            name: _sensor_summary(i, name, type_name, enabled, res, out, rows_per_sensor[i])
+            name: _sensor_summary(name, type_name, enabled, res, out, rows_per_sensor[i])
             for i, (name, type_name, enabled) in enumerate(zip(sensors.names, sensors.types, sensors.enabled))
         },
         "warnings": warnings,

@@ -9,7 +9,7 @@ import pytest
 
 import kalnav_cli.config as config_package
 from kalnav_cli.config import (
-    DEFAULT_CONFIG_PATH, Config, FilterConfig, InitialConfig, InputConfig, ProcessNoiseConfig,
+    DEFAULT_CONFIG_PATH, FilterConfig, InitialConfig, InputConfig, ProcessNoiseConfig,
     SensorConfig, VehicleConfig, load_config, reference_toml, starter_toml,
 )
 from kalnav_cli.config import schema, toml_text

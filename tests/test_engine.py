@@ -1,13 +1,12 @@
 """Replay loop: sequential equals joint update, gating, ledger reasons, output times, ordering."""
 
-import math
 
 import numpy as np
 import pytest
 from scipy.stats import chi2
 
 from kalnav_cli.core.ekf import predict, predict_work, scalar_update
-from kalnav_cli.core.state import N_STATES, V, WZ, X, Y, YAW
+from kalnav_cli.core.state import N_STATES, V, WZ
 from kalnav_cli.models.dispatch import MAX_PARAMS, sensor_parameters
 from kalnav_cli.models.registry import SENSOR_TYPES
 from kalnav_cli.replay import records

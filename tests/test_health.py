@@ -136,7 +136,7 @@ def test_nis_warns_outside_band_and_warn_ratio_and_fails_beyond_ratio_3(scale, l
     assert finding["level"] == level and finding["value"] == pytest.approx(scale**2)
     if level == "fail":
         assert finding["limit"] == pytest.approx([1 / 3, 3.0])
-        assert f"beyond the fail ratio 3 (or 1/3)" in finding["message"]
+        assert "beyond the fail ratio 3 (or 1/3)" in finding["message"]
     else:
         assert finding["limit"] == pytest.approx([1 / 1.5, 1.5])
         assert "outside its 95% band" in finding["message"]

@@ -8,7 +8,7 @@ from numdiff import central_jacobian
 from test_core_kinematics import random_states
 
 from kalnav_cli.core.angles import wrap
-from kalnav_cli.core.state import PITCH, ROLL, V, WZ, X, YAW, Z
+from kalnav_cli.core.state import V, WZ, YAW
 from kalnav_cli.models import compass, doppler, encoder, steering
 from kalnav_cli.models.dispatch import MODEL_MODULES, measure, sensor_parameters, usable
 from kalnav_cli.models.registry import SENSOR_TYPES
@@ -125,8 +125,8 @@ def test_angle_innovation_wraps_across_pi():
     assert math.degrees(wrap(math.radians(-179) - h)) == pytest.approx(2.0)
 
 
-def test_registry_angle_fields_match_models():
-    assert SENSOR_TYPES["ahrs"].angle_fields == (True, True, True)
-    assert SENSOR_TYPES["gps"].angle_fields == (False, False, False)
-    assert SENSOR_TYPES["compass"].fields == ("yaw",)
-    assert (X, Z, PITCH, ROLL) == (0, 2, 4, 5)
+def test_registry_angle_fields_are_exactly_the_angular_fields():
+    """Innovations are wrapped for, and only for, the angle fields of every type."""
+    angular = {"yaw", "pitch", "roll", "steer"}
+    for st in SENSOR_TYPES.values():
+        assert st.angle_fields == tuple(f in angular for f in st.fields), st.name

@@ -102,7 +102,7 @@ def test_body_to_nav_equals_the_core_rotation_matrix():
 def test_position_derivative_is_speed_along_body_forward_axis(clean_truth):
     tr, h = clean_truth, 1e-3
     fd_velocity = (tr.position_nav_m[2:] - tr.position_nav_m[:-2]) / (2 * h)
-    p, r, y, v = tr.pitch_rad[1:-1], tr.roll_rad[1:-1], tr.yaw_rad[1:-1], tr.speed_mps[1:-1]
+    p, y, v = tr.pitch_rad[1:-1], tr.yaw_rad[1:-1], tr.speed_mps[1:-1]
     # r' = V [-sps cth, cps cth, sth]
     forward = np.column_stack((-np.sin(y) * np.cos(p), np.cos(y) * np.cos(p), np.sin(p)))
     np.testing.assert_allclose(fd_velocity, v[:, None] * forward, atol=2e-5)

@@ -41,8 +41,8 @@ BENCH_PREDICT_STEP_S = 0.01
 _CHILD = """
 import json, resource, sys, time
 t0 = time.perf_counter()
-from kalnav_cli.pipeline import replay, write_outputs
-write_outputs(replay([sys.argv[1]], sys.argv[2]), sys.argv[3], fmt=sys.argv[4], force=True)
+from kalnav_cli.pipeline import replay_to_folder
+replay_to_folder([sys.argv[1]], sys.argv[3], sys.argv[2], fmt=sys.argv[4], force=True)
 print(json.dumps({"wall_s": time.perf_counter() - t0,
                   "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
@@ -84,14 +84,23 @@ def build_workload(work_dir: Path, hours: float = 1.0):
     return log_path, config_path
 
 
+def _discard(states, ledger):
+    """A sink that keeps nothing: the loop's time without the pipeline's handling of its rows."""
+
+
 def time_loop(log_path, config_path, passes: int = 3):
-    """Best loop time over ``passes`` (the first, compiling or loading the cache, is not counted)."""
+    """Best loop time over ``passes`` (the first, compiling or loading the cache, is not counted).
+
+    The loop records every state row (P's upper triangle included) and ledger row into its
+    chunk buffers as in a replay; what the pipeline then does with them is in the whole-replay
+    figure.
+    """
     prepared = prepare_replay([log_path], load_config(config_path))
     out = run_filter(*prepared.loop_arguments)
     seconds = []
     for _ in range(passes):
         start = time.perf_counter()
-        run_filter(*prepared.loop_arguments)
+        run_filter(*prepared.loop_arguments, sink=_discard)
         seconds.append(time.perf_counter() - start)
     reasons = out["ledger_reason"]
     updates = int(np.sum((reasons == records.ACCEPTED) | (reasons == records.GATED)))
@@ -152,7 +161,11 @@ def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
         report("reference C loop: not found (give --reference DIR, the shared/bench folder)")
     else:
         figures["reference_c"] = reference
-        c_rate = reference["events_per_s"]
-        report(f"reference C loop: {c_rate / 1e6:.2f} M events/s; kalnav loop is "
-               f"{c_rate / loop['events_per_s']:.1f}x slower (target: within 2x)")
+        # The C loop's own events/s counts its 100 Hz predict ticks as events; both loops are
+        # compared here on measurement events (the same 1-hour drive), i.e. by loop time.
+        c_rate = reference["n_update"] / reference["loop_median_s"]
+        figures["ratio_to_c"] = ratio = c_rate / loop["events_per_s"]
+        report(f"reference C loop: {reference['loop_median_s']:.3f} s, {c_rate / 1e6:.2f} M measurement events/s "
+               f"({reference['events_per_s'] / 1e6:.2f} M/s counting its predict ticks); "
+               f"kalnav loop is {ratio:.1f}x slower (target: within 2x)")
     return figures

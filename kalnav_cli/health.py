@@ -44,6 +44,8 @@ import math
 
 import numpy as np
 
+from kalnav_cli.coded import distinct, isin
+
 from kalnav_cli.summary import FIELD_DISPLAY
 
 #: Verdicts from best to worst.
@@ -66,9 +68,10 @@ def assess_health(summary: dict, residuals, thresholds) -> dict:
         As built by :func:`kalnav_cli.summary.build_summary` (``t_start_s``, ``t_end_s`` and
         ``sensors`` with ``type``, ``enabled``, ``mean_nis``, ``mean_dof``, ``nis_band_95`` and
         ``fields`` statistics are used).
-    residuals : mapping of str to numpy.ndarray, shape (n,) each
+    residuals : mapping of str to numpy.ndarray or Coded, shape (n,) each
         The residual ledger (columns ``t``, ``sensor``, ``field``, ``innovation``,
-        ``innovation_sigma``, ``gate``, ``reason``).
+        ``innovation_sigma``, ``gate``, ``reason``; text as str or
+        :class:`~kalnav_cli.coded.Coded`).
     thresholds : HealthConfig
         The ``[health]`` config section.
 
@@ -78,15 +81,14 @@ def assess_health(summary: dict, residuals, thresholds) -> dict:
         ``{"overall", "thresholds", "sensors"}`` (see the module docstring); sensors in the
         order of ``summary["sensors"]``.
     """
-    columns = {name: np.asarray(residuals[name]) for name in
-               ("t", "sensor", "field", "innovation", "innovation_sigma", "gate", "reason")}
+    columns = {name: residuals[name] for name in ("t", "field", "innovation", "innovation_sigma", "gate", "reason")}
     span = (summary["t_start_s"], summary["t_end_s"])
     sensors = {}
     for name, sensor in summary["sensors"].items():
         if not sensor["enabled"]:
             sensors[name] = {"verdict": "disabled", "findings": []}
             continue
-        mine = columns["sensor"] == name
+        mine = residuals["sensor"] == name
         rows = {key: column[mine] for key, column in columns.items()}
         findings = [
             finding
@@ -123,7 +125,7 @@ def _display(field: str, value_si: float) -> str:
 
 
 def _rejection_rate(sensor, rows, span, thresholds):
-    used = np.isin(rows["reason"], USED_REASONS)
+    used = isin(rows["reason"], USED_REASONS)
     n_used = int(used.sum())
     if n_used == 0:
         return []
@@ -202,11 +204,11 @@ def _silence(sensor, rows, span, thresholds):
 
 
 def _inert_gate(sensor, rows, span, thresholds):
-    used = np.isin(rows["reason"], ("accepted", "gated")) & np.isfinite(rows["gate"])
+    used = isin(rows["reason"], ("accepted", "gated")) & np.isfinite(rows["gate"])
     if not used.any():
         return []
     ratios = []
-    for field in dict.fromkeys(rows["field"][used]):
+    for field in distinct(rows["field"][used]):
         mine = used & (rows["field"] == field)
         # RMS innovation over the mean innovation sigma of the field
         ratios.append(math.sqrt(np.mean(rows["innovation"][mine] ** 2)) / np.mean(rows["innovation_sigma"][mine]))

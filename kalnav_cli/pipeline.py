@@ -9,6 +9,7 @@
     write_outputs(result, "runs/urban")
 """
 
+import dataclasses
 import math
 import platform
 import sys
@@ -17,18 +18,22 @@ from dataclasses import dataclass
 import numpy as np
 
 import kalnav_cli
+from kalnav_cli.alterations import NO_ALTERATIONS, apply_alterations
 from kalnav_cli.config import Config, load_config
 from kalnav_cli.core.chi2 import chi2_quantile
 from kalnav_cli.core.process_noise import body_noise_density
-from kalnav_cli.core.state import STATE_NAMES, UPPER_TRIANGLE, covariance_column
+from kalnav_cli.coded import Coded
+from kalnav_cli.coded import concatenate as coded_concatenate
+from kalnav_cli.core.state import N_STATES, STATE_NAMES, UPPER_TRIANGLE, X, Z, covariance_column
 from kalnav_cli.errors import KalnavError
 from kalnav_cli.health import assess_health
+from kalnav_cli.initialisation import initial_estimate
 from kalnav_cli.io.logs import read_logs
-from kalnav_cli.io.writers import write_run
+from kalnav_cli.io.writers import RunWriter, write_run
 from kalnav_cli.models.dispatch import MAX_PARAMS, MODEL_MODULES, sensor_parameters
-from kalnav_cli.models.registry import MAX_FIELDS, SENSOR_TYPES
+from kalnav_cli.models.registry import ALL_FIELDS, MAX_FIELDS, SENSOR_TYPES
 from kalnav_cli.replay import records
-from kalnav_cli.replay.engine import run_filter
+from kalnav_cli.replay.engine import LEDGER_COLUMNS, N_COVARIANCE, ledger_rows, run_filter
 from kalnav_cli.replay.events import event_order, sensor_ranks
 from kalnav_cli.summary import build_summary, summary_markdown
 
@@ -70,6 +75,7 @@ class SensorTable:
     angle: np.ndarray
     gate: np.ndarray
     enabled: np.ndarray
+    field_codes: np.ndarray  # (n_sensors, MAX_FIELDS): index into ALL_FIELDS of each component
 
 
 def build_sensor_table(config: Config) -> SensorTable:
@@ -82,21 +88,25 @@ def build_sensor_table(config: Config) -> SensorTable:
     angle = np.zeros((n, MAX_FIELDS), dtype=bool)
     gate = np.full((n, MAX_FIELDS + 1), np.inf)
     enabled = np.zeros(n, dtype=bool)
+    field_codes = np.zeros((n, MAX_FIELDS), dtype=np.int64)
     for i, name in enumerate(names):
         sensor = config.sensors[name]
         st = SENSOR_TYPES[sensor.type]
         code[i], dim[i] = st.code, st.dim
+        field_codes[i, : st.dim] = [ALL_FIELDS.index(f) for f in st.fields]
         params[i] = sensor_parameters(sensor.type, sensor.params, config.vehicle.wheelbase_m)
         angle[i, : st.dim] = st.angle_fields
         enabled[i] = sensor.enabled
         if sensor.gate:
             # reject when nu^T S^-1 nu > chi2_inv(p, m) (SPEC 11.4)
             gate[i, 1:] = chi2_quantile(sensor.gate_probability, np.arange(1, MAX_FIELDS + 1))
-    return SensorTable(names, tuple(config.sensors[n].type for n in names), code, dim, params, angle, gate, enabled)
+    types = tuple(config.sensors[n].type for n in names)
+    return SensorTable(names, types, code, dim, params, angle, gate, enabled, field_codes)
 
 
 def initial_state(config: Config):
-    """Initial state and covariance from ``[filter.initial]`` (degrees converted to radians).
+    """The ``[filter.initial]`` state and covariance (degrees converted to radians), which
+    ``filter.init`` starts from (:mod:`kalnav_cli.initialisation`).
 
     Returns
     -------
@@ -163,7 +173,8 @@ class PreparedReplay:
     Attributes
     ----------
     log : LogData
-        The readings as read (file order).
+        The readings as read (file order), ``t`` being the event times (logged time plus the
+        sensor's time offset).
     sensors : SensorTable
         The configured sensors.
     sensor_index : numpy.ndarray of int, shape (n,)
@@ -174,6 +185,12 @@ class PreparedReplay:
         The total order of events: reading indices in replay order.
     loop_arguments : tuple
         The positional arguments of :func:`~kalnav_cli.replay.engine.run_filter`.
+    alterations : dict or None
+        What the what-if alterations changed (:class:`~kalnav_cli.alterations.AppliedAlterations`
+        ``record``), None when the log is replayed as it is.
+    initialisation : dict or None
+        Where each initial state came from (:class:`~kalnav_cli.initialisation.Initialisation`
+        ``record``), None for ``filter.init = "absolute"`` (the ``[filter.initial]`` values).
     """
 
     log: object
@@ -182,11 +199,14 @@ class PreparedReplay:
     z: np.ndarray
     order: np.ndarray
     loop_arguments: tuple
+    alterations: "dict | None"
+    initialisation: "dict | None"
 
 
-def prepare_replay(log_paths, config: Config, sort=False) -> PreparedReplay:
-    """Read logs and build the replay loop's inputs: readings converted and given sigmas,
-    skipped readings marked, events put in their total order, initial state and noise."""
+def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERATIONS) -> PreparedReplay:
+    """Read logs and build the replay loop's inputs: readings converted and given sigmas, sensor
+    clocks shifted and skipped readings marked (what-if ``alterations`` included), events put in
+    their total order, initial state (``filter.init``) and noise."""
     sensors = build_sensor_table(config)
     if not sensors.names:
         raise KalnavError(f"{config.source}: no sensors are configured")
@@ -200,13 +220,17 @@ def prepare_replay(log_paths, config: Config, sort=False) -> PreparedReplay:
     z, sigma = measurements(log, sensors, sensor_index)
     skip = np.where(log.duplicate, records.DUPLICATE, 0)
     skip = np.where(sensors.enabled[sensor_index], skip, records.DISABLED)
+    offsets_s = [config.sensors[name].time_offset_s for name in sensors.names]
+    altered = apply_alterations(alterations, sensors.names, offsets_s, log.t, sensor_index, skip == 0)
+    skip[altered.withheld] = records.WITHHELD
+    log = dataclasses.replace(log, t=altered.t)
 
     rank = sensor_ranks(list(sensors.code), list(sensors.names))
     order = event_order(log.t, rank[sensor_index], log.file_index, log.row_index)
-    n_present = np.sum(~np.isnan(z), axis=1)
-    ledger_size = int(np.sum(np.where(n_present == 0, sensors.dim[sensor_index], n_present)))
 
-    x0, P0 = initial_state(config)
+    init = initial_estimate(config.filter.init, *initial_state(config), log.t[order], sensor_index[order], z[order],
+                            sigma[order], skip[order] == 0, sensors, config.process_noise.a_max_mps2)
+    skip[order[init.used]] = records.INITIALISATION
     step = config.filter.predict_step_s
     output_step = step if config.filter.output_rate_hz == 0 else 1.0 / config.filter.output_rate_hz
     arguments = (
@@ -220,17 +244,19 @@ def prepare_replay(log_paths, config: Config, sort=False) -> PreparedReplay:
         sensors.params,
         sensors.angle,
         sensors.gate,
-        x0,
-        P0,
+        init.x0,
+        init.P0,
         step,
         output_step,
         process_noise_density(config),
-        ledger_size,
+        ledger_rows(z[order], sensor_index[order], sensors.dim),
     )
-    return PreparedReplay(log, sensors, sensor_index, z, order, arguments)
+    recorded_init = None if config.filter.init == "absolute" else init.record
+    return PreparedReplay(log, sensors, sensor_index, z, order, arguments, altered.record, recorded_init)
 
 
-def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, progress=None) -> RunResult:
+def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, progress=None,
+           alterations=NO_ALTERATIONS) -> RunResult:
     """Replay logs through the filter.
 
     Parameters
@@ -247,6 +273,9 @@ def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, 
         Recorded in the manifest.
     progress : callable, optional
         Called with the fraction of events replayed (for a progress indicator).
+    alterations : Alterations
+        What-if changes (:func:`kalnav_cli.alterations.parse_alterations`): readings withheld
+        (ledgered ``withheld``) and sensor clocks shifted; recorded in the manifest and summary.
 
     Returns
     -------
@@ -259,75 +288,224 @@ def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, 
     """
     if not isinstance(config, Config):
         config = load_config(config, overrides)
-    prepared = prepare_replay(log_paths, config, sort=sort)
-    log, sensors, order = prepared.log, prepared.sensors, prepared.order
-    out = run_filter(*prepared.loop_arguments, progress)
+    prepared = prepare_replay(log_paths, config, sort=sort, alterations=alterations)
+    gathered = _GatheredTables()
+    summary, manifest = _run(prepared, config, command_line, progress, gathered.add)
+    return RunResult(gathered.tables(), summary, manifest, config)
+
+
+def replay_to_folder(log_paths, out_dir, config=None, overrides=(), sort=False, command_line=None, progress=None,
+                     alterations=NO_ALTERATIONS, fmt="parquet", force=False) -> RunResult:
+    """Replay logs and write the run folder as the replay goes (:func:`replay` and
+    :func:`write_outputs` in one, with the tables streamed to disk chunk by chunk).
+
+    Memory stays bounded by the log and the ledger columns the summary needs, however long the
+    log: states and covariance rows are never held. The folder appears, atomically, only when
+    everything is written. Parameters as for :func:`replay` and :func:`write_outputs`.
+
+    Returns
+    -------
+    RunResult
+        With ``tables`` empty (they are in the folder).
+    """
+    if not isinstance(config, Config):
+        config = load_config(config, overrides)
+    prepared = prepare_replay(log_paths, config, sort=sort, alterations=alterations)
+    with RunWriter(out_dir, fmt, force, input_paths=log_paths) as run:
+        summary, manifest = _run(prepared, config, command_line, progress,
+                                 run.append)
+        run.finish(_documents(summary, manifest))
+    return RunResult({}, summary, manifest, config)
+
+
+def _run(prepared, config, command_line, progress, emit):
+    """Run the loop, hand every chunk's table rows to ``emit(table name, columns)``, and build
+    the summary (with its health verdict) and the manifest."""
+    log = prepared.log
+    sink = _TableSink(prepared, emit)
+    out = run_filter(*prepared.loop_arguments, progress, sink=sink)
     if progress is not None:
         progress(1.0)
     if out["status"] != records.STATUS_OK:
-        e = order[out["status_event"]]
+        e = prepared.order[out["status_event"]]
         raise KalnavError(
             f"the filter covariance became invalid (non-finite or negative variance) at t = {log.t[e]:.6f} s "
             f"after a '{log.sensor_names[log.sensor[e]]}' reading from {log.files[log.file_index[e]].path} "
             f"row {log.row_index[e] + 1}; check the process noise and the sensor sigmas"
         )
+    sink.close()
+    residuals = sink.kept_residuals()
+    summary = build_summary(residuals, sink.track, out, log, prepared.sensors)
+    notes = run_notes(prepared)
+    summary.update(notes)
+    summary["health"] = assess_health(summary, residuals, config.health)
+    manifest = build_manifest(config, log, command_line) | notes
+    return summary, manifest
 
-    tables = {
-        "states": state_table(out["state_t"], out["state_x"], out["state_P"]),
-        "covariance": covariance_table(out["state_t"], out["state_P"]),
-        "residuals": residual_table(out, log, order, prepared.z, sensors, prepared.sensor_index),
+
+#: The residual columns the summary and the health verdict read; kept in memory over the run.
+SUMMARY_COLUMNS = ("t", "sensor", "field", "reason", "accepted", "innovation", "innovation_sigma", "nis", "dof",
+                   "gate", "first_of_reading")
+
+#: The tables of a run folder, in writing order.
+TABLE_NAMES = ("states", "covariance", "residuals")
+
+
+class _TableSink:
+    """The loop's sink: turns each chunk's rows into table rows for ``emit``, keeps the
+    residual columns the summary needs, and the track's length (:class:`Track`)."""
+
+    def __init__(self, prepared, emit):
+        self.prepared, self.emit = prepared, emit
+        self.kept = []
+        self.track = Track()
+        self.emitted = set()
+
+    def __call__(self, states, ledger):
+        tables = {"states": state_table(states["t"], states["x"], states["P"]),
+                  "covariance": covariance_table(states["t"], states["P"]),
+                  "residuals": residual_table(ledger, self.prepared)}
+        self.track.add(states["x"])
+        for name in TABLE_NAMES:
+            if len(tables[name]["t"]):
+                self._emit(name, tables[name])
+        residuals = tables["residuals"]
+        first = np.ones(len(residuals["t"]), dtype=bool)
+        first[1:] = ledger["ledger_event"][1:] != ledger["ledger_event"][:-1]
+        # copies (the loop reuses its buffers); dof fits int8
+        kept = {name: _compact_copy(residuals[name]) for name in SUMMARY_COLUMNS[:-1]}
+        kept["dof"] = kept["dof"].astype(np.int8)
+        self.kept.append(kept | {"first_of_reading": first})
+
+    def _emit(self, name, columns):
+        self.emitted.add(name)
+        self.emit(name, columns)
+
+    def close(self):
+        """Emit an empty table for any table that got no rows (every run folder has all three)."""
+        chunk = {"t": np.zeros(0), "x": np.zeros((0, N_STATES)), "P": np.zeros((0, N_COVARIANCE))}
+        ledger = {name: np.zeros(0, dtype=np.asarray(fill).dtype) for name, fill in LEDGER_COLUMNS.items()}
+        tables = {"states": state_table(chunk["t"], chunk["x"], chunk["P"]),
+                  "covariance": covariance_table(chunk["t"], chunk["P"]),
+                  "residuals": residual_table(ledger, self.prepared)}
+        for name in TABLE_NAMES:
+            if name not in self.emitted:
+                self._emit(name, tables[name])
+
+    def kept_residuals(self) -> dict:
+        """The :data:`SUMMARY_COLUMNS` of every ledger row, joined."""
+        return _join(self.kept)
+
+
+class Track:
+    """Length of the state track, accumulated chunk by chunk: ``rows`` and ``distance_m``
+    (sum of the straight segments between consecutive output positions)."""
+
+    def __init__(self):
+        self.rows = 0
+        self.distance_m = 0.0
+        self._last = None
+
+    def add(self, x):
+        """Add the output states ``x``, shape (k, 8)."""
+        if len(x) == 0:
+            return
+        position = x[:, X:Z + 1]
+        if self._last is not None:
+            position = np.vstack([self._last, position])
+        self.distance_m += float(np.sum(np.linalg.norm(np.diff(position, axis=0), axis=1)))
+        self._last = position[-1:].copy()
+        self.rows += len(x)
+
+
+class _GatheredTables:
+    """``emit`` target of :func:`replay`: joins the chunks of each table, text as str."""
+
+    def __init__(self):
+        self.chunks = {name: [] for name in TABLE_NAMES}
+
+    def add(self, name, columns):
+        self.chunks[name].append({key: _compact_copy(column) for key, column in columns.items()})
+
+    def tables(self) -> dict:
+        tables = {name: _join(chunks) for name, chunks in self.chunks.items()}
+        for columns in tables.values():
+            for key, column in columns.items():
+                if isinstance(column, Coded):
+                    columns[key] = column.strings()
+        return tables
+
+
+def _compact_copy(column):
+    """A copy of a table column; the codes of a Coded column as int16 (a run has few sensors,
+    fields and reasons)."""
+    if isinstance(column, Coded):
+        return Coded(column.codes.astype(np.int16), column.labels)
+    return column.copy()
+
+
+def _join(chunks) -> dict:
+    """Column-wise concatenation of table chunks (Coded columns joined by their codes)."""
+    return {
+        name: coded_concatenate([c[name] for c in chunks]) if isinstance(first, Coded)
+        else np.concatenate([c[name] for c in chunks])
+        for name, first in chunks[0].items()
     }
-    summary = build_summary(tables, out, log, sensors)
-    summary["health"] = assess_health(summary, tables["residuals"], config.health)
-    manifest = build_manifest(config, log, command_line)
-    return RunResult(tables, summary, manifest, config)
 
 
-def state_table(t, x, P):
-    """``t``, each state, and ``sigma_<state>`` = sqrt(P_ii) (SI units, radians)."""
+def run_notes(prepared: PreparedReplay) -> dict:
+    """``alterations`` and ``initialisation`` entries of the summary and manifest, for the runs
+    that have them (a log replayed as it is, with the absolute initialisation, has neither)."""
+    notes = {"alterations": prepared.alterations, "initialisation": prepared.initialisation}
+    return {key: value for key, value in notes.items() if value is not None}
+
+
+def state_table(t, x, P_upper):
+    """``t``, each state, and ``sigma_<state>`` = sqrt(P_ii) (SI units, radians).
+
+    ``P_upper`` is P's upper triangle per row, shape (k, 36), in
+    :data:`~kalnav_cli.core.state.UPPER_TRIANGLE` order.
+    """
     table = {"t": t}
     for i, name in enumerate(STATE_NAMES):
         table[name] = x[:, i]
-    diag = np.sqrt(np.clip(np.diagonal(P, axis1=1, axis2=2), 0.0, None))
     for i, name in enumerate(STATE_NAMES):
-        table[f"sigma_{name}"] = diag[:, i]
+        table[f"sigma_{name}"] = np.sqrt(np.clip(P_upper[:, UPPER_TRIANGLE.index((i, i))], 0.0, None))
     return table
 
 
-def covariance_table(t, P):
+def covariance_table(t, P_upper):
     """``t`` and the upper triangle of P, columns ``P_<row state>_<column state>``."""
     table = {"t": t}
-    for i, j in UPPER_TRIANGLE:
-        table[covariance_column(i, j)] = P[:, i, j]
+    for m, (i, j) in enumerate(UPPER_TRIANGLE):
+        table[covariance_column(i, j)] = P_upper[:, m]
     return table
 
 
-def residual_table(out, log, order, z, sensors, sensor_index):
-    """One row per scalar measurement component: the residual ledger."""
-    event = order[out["ledger_event"]]
-    comp = out["ledger_component"]
-    sensor = sensor_index[event]
-    field_names = np.full((len(sensors.names), MAX_FIELDS), "", dtype=object)
-    for i, type_name in enumerate(sensors.types):
-        type_fields = SENSOR_TYPES[type_name].fields
-        field_names[i, : len(type_fields)] = type_fields
-    names = np.array(sensors.names, dtype=object)
-    types = np.array(sensors.types, dtype=object)
-    reason_names = np.array(records.REASON_NAMES, dtype=object)
+def residual_table(ledger, prepared):
+    """One row per scalar measurement component: the residual ledger rows of one chunk.
+
+    ``ledger`` holds the loop's ledger columns (:data:`~kalnav_cli.replay.engine.LEDGER_COLUMNS`);
+    the text columns (sensor, type, field, reason) are :class:`~kalnav_cli.coded.Coded`.
+    """
+    log, sensors = prepared.log, prepared.sensors
+    event = prepared.order[ledger["ledger_event"]]
+    comp = ledger["ledger_component"]
+    sensor = prepared.sensor_index[event]
     return {
         "t": log.t[event],
-        "sensor": names[sensor],
-        "type": types[sensor],
-        "field": field_names[sensor, comp],
-        "z": z[event, comp],
-        "predicted": out["ledger_predicted"],
-        "innovation": out["ledger_innovation"],
-        "innovation_sigma": out["ledger_innovation_sigma"],
-        "nis": out["ledger_nis"],
-        "dof": out["ledger_dof"],
-        "gate": out["ledger_gate"],
-        "accepted": out["ledger_accepted"],
-        "reason": reason_names[out["ledger_reason"]],
+        "sensor": Coded(sensor, sensors.names),
+        "type": Coded(sensor, sensors.types),
+        "field": Coded(sensors.field_codes[sensor, comp], ALL_FIELDS),
+        "z": prepared.z[event, comp],
+        "predicted": ledger["ledger_predicted"],
+        "innovation": ledger["ledger_innovation"],
+        "innovation_sigma": ledger["ledger_innovation_sigma"],
+        "nis": ledger["ledger_nis"],
+        "dof": ledger["ledger_dof"],
+        "gate": ledger["ledger_gate"],
+        "accepted": ledger["ledger_accepted"],
+        "reason": Coded(ledger["ledger_reason"], records.REASON_NAMES),
         "file_index": log.file_index[event],
         "source_row": log.row_index[event] + 1,
     }
@@ -356,10 +534,10 @@ def build_manifest(config: Config, log, command_line):
 
 def write_outputs(result: RunResult, out_dir, fmt="parquet", force=False, input_paths=()):
     """Write a run folder atomically: the three tables, summary.json/.md and manifest.json."""
-    documents = {
-        "summary.json": result.summary,
-        "summary.md": summary_markdown(result.summary),
-        "manifest.json": result.manifest,
-    }
-    return write_run(out_dir, result.tables, documents, fmt=fmt, force=force, input_paths=input_paths)
+    return write_run(out_dir, result.tables, _documents(result.summary, result.manifest), fmt=fmt, force=force,
+                     input_paths=input_paths)
+
+
+def _documents(summary, manifest) -> dict:
+    return {"summary.json": summary, "summary.md": summary_markdown(summary), "manifest.json": manifest}
 

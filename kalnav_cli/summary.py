@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from kalnav_cli.coded import distinct
 from kalnav_cli.core.chi2 import chi2_band
 from kalnav_cli.core.state import IS_ANGLE, STATE_NAMES, STATE_UNITS
 from kalnav_cli.replay import records
@@ -27,6 +28,12 @@ FIELD_DISPLAY = {
     "z": ("m", 1.0),
 }
 
+#: Scale from SI and unit of each state as shown in summary.md (angles and rates in degrees).
+STATE_DISPLAY = {
+    name: (_DEG, {"rad": "deg", "rad/s": "deg/s"}[unit]) if is_angle or name == "wz" else (1.0, unit)
+    for name, unit, is_angle in zip(STATE_NAMES, STATE_UNITS, IS_ANGLE)
+}
+
 #: Two-sided probability of the NIS band reported for each sensor.
 NIS_BAND_PROBABILITY = 0.95
 
@@ -41,7 +48,7 @@ def nis_band(total_dof: int, n_readings: int, probability: float = NIS_BAND_PROB
     return [float(lo / n_readings), float(hi / n_readings)]
 
 
-def _sensor_summary(name, type_name, enabled, res, out, n_rows):
+def _sensor_summary(name, type_name, enabled, res, n_rows):
     mine = res["sensor"] == name
     reasons = res["reason"][mine]
     accepted = res["accepted"][mine]
@@ -51,12 +58,12 @@ def _sensor_summary(name, type_name, enabled, res, out, n_rows):
         "rows": int(n_rows),
         "components": int(mine.sum()),
         "accepted": int(accepted.sum()),
-        "rejected": {r: int(np.sum(reasons == r)) for r in records.REASON_NAMES[1:] if np.any(reasons == r)},
+        "rejected": {r: int(n) for r in records.REASON_NAMES[1:] if (n := np.sum(reasons == r))},
         "fields": {},
     }
     innov = res["innovation"][mine]
     fields = res["field"][mine]
-    for field in dict.fromkeys(fields):
+    for field in distinct(fields):
         use = accepted & (fields == field)
         values = innov[use]
         summary["fields"][field] = {
@@ -65,10 +72,7 @@ def _sensor_summary(name, type_name, enabled, res, out, n_rows):
             "innovation_rms": float(math.sqrt(np.mean(values**2))) if values.size else None,
         }
     # one NIS per accepted reading (the ledger repeats it on each component of the reading)
-    events = out["ledger_event"][mine]
-    first = np.ones(events.size, dtype=bool)
-    first[1:] = events[1:] != events[:-1]
-    reading = first & accepted
+    reading = res["first_of_reading"][mine] & accepted
     n_readings = int(reading.sum())
     summary["readings_accepted"] = n_readings
     if n_readings:
@@ -85,12 +89,22 @@ def _sensor_summary(name, type_name, enabled, res, out, n_rows):
     return summary
 
 
-def build_summary(tables, out, log, sensors):
-    """Summary document of a run (see module docstring); deterministic, JSON-serialisable."""
-    res = tables["residuals"]
-    states = tables["states"]
-    position = np.column_stack([states["x"], states["y"], states["z"]])
-    distance = float(np.sum(np.linalg.norm(np.diff(position, axis=0), axis=1))) if len(position) > 1 else 0.0
+def build_summary(res, track, out, log, sensors):
+    """Summary document of a run (see module docstring); deterministic, JSON-serialisable.
+
+    Parameters
+    ----------
+    res : dict
+        The residual ledger's columns ``t, sensor, field, reason, accepted, innovation,
+        innovation_sigma, nis, dof, gate`` (text columns :class:`~kalnav_cli.coded.Coded`) and
+        ``first_of_reading`` (bool: the row is the first component of its reading).
+    track
+        ``rows`` and ``distance_m`` of the state track (:class:`kalnav_cli.pipeline.Track`).
+    out : dict
+        The loop's ``final_t``, ``final_x``, ``final_P``.
+    log : LogData
+    sensors : SensorTable
+    """
     rows_per_sensor = np.bincount(
         np.array([sensors.names.index(n) for n in log.sensor_names], dtype=np.int64)[log.sensor]
         if log.t.size
@@ -107,9 +121,9 @@ def build_summary(tables, out, log, sensors):
         "t_start_s": float(log.t.min()),
         "t_end_s": float(out["final_t"]),
         "duration_s": float(out["final_t"] - log.t.min()),
-        "distance_m": distance,
+        "distance_m": track.distance_m,
         "rows_read": int(log.t.size),
-        "state_rows": int(states["t"].size),
+        "state_rows": int(track.rows),
         "measurement_components": int(res["t"].size),
         "accepted": accepted,
         "rejected": int(res["t"].size - accepted),
@@ -119,7 +133,7 @@ def build_summary(tables, out, log, sensors):
         "final_state": {n: float(v) for n, v in zip(STATE_NAMES, out["final_x"])},
         "final_sigma": {n: float(v) for n, v in zip(STATE_NAMES, final_sigma)},
         "sensors": {
-            name: _sensor_summary(name, type_name, enabled, res, out, rows_per_sensor[i])
+            name: _sensor_summary(name, type_name, enabled, res, rows_per_sensor[i])
             for i, (name, type_name, enabled) in enumerate(zip(sensors.names, sensors.types, sensors.enabled))
         },
         "warnings": warnings,
@@ -151,6 +165,31 @@ def _health_markdown(health) -> list:
     return lines + ["", f"Thresholds ([health]): {thresholds}.", ""]
 
 
+def _run_notes_markdown(summary) -> list:
+    """The Alterations and Initialisation sections, for the runs that have them."""
+    lines = []
+    altered = summary.get("alterations")
+    if altered is not None:
+        specs = " ".join(f"`{spec}`" for spec in altered["specs"]) or "none (time offsets of the config)"
+        lines += ["## Alterations (what-if run)", "", f"Options: {specs}.", "",
+                  "| sensor | time offset | readings withheld | readings shifted |", "| --- | --- | --- | --- |"]
+        for name, counts in altered["sensors"].items():
+            offset = altered["time_offsets_s"].get(name)
+            shown = "-" if offset is None else f"{offset['seconds']:+g} s ({offset['from']})"
+            lines.append(f"| {name} | {shown} | {counts['withheld']} | {counts['shifted']} |")
+        lines.append("")
+    init = summary.get("initialisation")
+    if init is not None:
+        lines += [f"## Initialisation: {init['mode']}", "", "| state | from | t (s) | value | sigma | unit |",
+                  "| --- | --- | --- | --- | --- | --- |"]
+        for name, (scale, unit) in STATE_DISPLAY.items():
+            state = init["states"][name]
+            lines.append(f"| {name} | {state['from']} | {state['t']:.3f} | {_fmt(state['value'] * scale)} | "
+                         f"{_fmt(state['sigma'] * scale)} | {unit} |")
+        lines.append("")
+    return lines
+
+
 def summary_markdown(summary) -> str:
     """Render the summary as Markdown (angles in degrees)."""
     lines = [
@@ -162,6 +201,7 @@ def summary_markdown(summary) -> str:
         f"({summary['accepted']} accepted, {summary['rejected']} rejected)",
         f"- duplicates: {summary['duplicates']}; rows moved by --sort: {summary['sorted_rows_moved']}",
         "",
+        *_run_notes_markdown(summary),
         *_health_markdown(summary.get("health")),
         "## Sensors",
         "",
@@ -185,11 +225,9 @@ def summary_markdown(summary) -> str:
             rms = None if f["innovation_rms"] is None else f["innovation_rms"] * scale
             lines.append(f"| {name} | {field} | {_fmt(mean)} | {_fmt(rms)} | {unit} |")
     lines += ["", "## Final state", "", "| state | value | sigma | unit |", "| --- | --- | --- | --- |"]
-    for name, unit, is_angle in zip(STATE_NAMES, STATE_UNITS, IS_ANGLE):
-        scale = _DEG if is_angle or name == "wz" else 1.0
-        shown_unit = {"rad": "deg", "rad/s": "deg/s"}.get(unit, unit)
+    for name, (scale, unit) in STATE_DISPLAY.items():
         lines.append(
-            f"| {name} | {_fmt(summary['final_state'][name] * scale)} | {_fmt(summary['final_sigma'][name] * scale)} | {shown_unit} |"
+            f"| {name} | {_fmt(summary['final_state'][name] * scale)} | {_fmt(summary['final_sigma'][name] * scale)} | {unit} |"
         )
     lines += ["", "## Warnings", ""]
     lines += [f"- {w}" for w in summary["warnings"]] or ["- none"]

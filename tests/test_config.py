@@ -76,7 +76,7 @@ def test_missing_keys_take_the_schema_defaults(tmp_path):
     assert cfg.filter.initial.sigma_position_m == (10.0, 10.0, 10.0)
     assert cfg.filter.initial.sigma_attitude_deg == (5.0, 5.0, 10.0)
     assert cfg.filter.initial.sigma_yaw_rate_degps == 5.0
-    assert cfg.sensors["enc"] == SensorConfig("enc", "encoder", True, True, 0.997,
+    assert cfg.sensors["enc"] == SensorConfig("enc", "encoder", True, True, 0.997, 0.0,
                                               {"sigma_min_mps": 0.02, "scale_factor": 0.01})
     empty = load_config(write(tmp_path, "", "empty.toml"))
     assert dict(empty.sensors) == {} and empty.to_dict()["sensors"] == {}
@@ -261,7 +261,7 @@ def test_later_overrides_win():
     ("sensors.g2.sigma_m=[1, 2, 3]", "--set: sensors.g2.type: missing required key"),
     ("filter.model.name=x", "--set: filter.model: cannot set filter.model.name inside string 'kelly8'"),
     ("a b=1", "--set: 'a b': not a TOML key path"),
-    ("filter.typo=1", "--set: filter.typo: unknown key (known in filter: initial, model, "),
+    ("filter.typo=1", "--set: filter.typo: unknown key (known in filter: init, initial, model, "),
 ])
 def test_bad_overrides_name_set_and_the_key(override, message):
     assert message in config_error(None, [override])
@@ -280,7 +280,7 @@ BAD_CONFIGS = [
      "sensors.gps.sigma_m: expected 3 numbers, got 2"),
     ('[sensors.gps]\ntype = "gps"\nsigma = 1.0\n',
      "sensors.gps.sigma: unknown key (known for gps: enabled, gate, gate_probability, "
-     "lever_arm_body_m, sigma_m, type)"),
+     "lever_arm_body_m, sigma_m, time_offset_s, type)"),
     ('[filter]\npredict_step_s = "fast"\n', "filter.predict_step_s: expected a number, got string 'fast'"),
     ("[process_noise]\ntau_s = -1\n", "process_noise.tau_s: must be > 0, got -1"),
     ('[sensors.enc]\ntype = "odometer"\n',

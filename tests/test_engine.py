@@ -10,7 +10,7 @@ from kalnav_cli.core.state import N_STATES, V, WZ
 from kalnav_cli.models.dispatch import MAX_PARAMS, sensor_parameters
 from kalnav_cli.models.registry import SENSOR_TYPES
 from kalnav_cli.replay import records
-from kalnav_cli.replay.engine import run_filter
+from kalnav_cli.replay.engine import ledger_rows, run_filter
 from kalnav_cli.replay.events import event_order, sensor_ranks
 
 GPS = SENSOR_TYPES["gps"]
@@ -43,13 +43,12 @@ def run(events, specs, x0=None, P0=None, q=None, predict_step=0.1, output_step=0
         z[i, : len(e[2])] = e[2]
         sig[i, : len(e[3])] = e[3]
     code, dim, params, angle, gate = sensor_table(specs)
-    n_rows = sum(max(int(np.sum(~np.isnan(zz[: dim[ss]]))), 0) or dim[ss] for zz, ss in zip(z, s))
     return run_filter(
         t, s, z, sig, np.zeros(len(events), dtype=np.int64) if skip is None else skip,
         code, dim, params, angle, gate,
         np.zeros(N_STATES) if x0 is None else x0,
         np.eye(N_STATES) if P0 is None else P0,
-        predict_step, output_step, np.zeros(N_STATES) if q is None else q, n_rows,
+        predict_step, output_step, np.zeros(N_STATES) if q is None else q, ledger_rows(z, s, dim),
     )
 
 

@@ -41,6 +41,7 @@ def cli(ctx, debug):
 
 
 def _register():
+    from kalnav_cli.cli.audit_cmd import audit
     from kalnav_cli.cli.bench_cmd import bench
     from kalnav_cli.cli.check_cmd import check
     from kalnav_cli.cli.config_cmd import config
@@ -48,7 +49,7 @@ def _register():
     from kalnav_cli.cli.replay_cmd import replay
     from kalnav_cli.cli.simulate_cmd import simulate
 
-    for command in (replay, config, simulate, check, plot, bench):
+    for command in (replay, config, simulate, check, plot, bench, audit):
         cli.add_command(command)
 
 

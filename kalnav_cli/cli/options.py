@@ -23,3 +23,23 @@ force_option = click.option("--force", is_flag=True, help="Replace a non-empty o
 format_option = click.option(
     "--format", "fmt", type=click.Choice(["parquet", "csv"]), default="parquet", show_default=True, help="Table format."
 )
+
+
+def alteration_options(command):
+    """The what-if options of a replay (:mod:`kalnav_cli.alterations`), as keyword arguments
+    ``drop, only, outage, decimate, time_offset`` (tuples of the strings given)."""
+    options = (
+        click.option("--drop", multiple=True, metavar="SENSOR",
+                     help="Withhold every reading of SENSOR (ledgered 'withheld'; repeatable)."),
+        click.option("--only", multiple=True, metavar="SENSOR,...",
+                     help="Withhold the readings of every sensor not listed (repeatable; the lists are joined)."),
+        click.option("--outage", multiple=True, metavar="SENSOR:T0-T1",
+                     help="Withhold SENSOR's readings with T0 <= t <= T1, in s of the log's time (repeatable)."),
+        click.option("--decimate", multiple=True, metavar="SENSOR:N",
+                     help="Keep every Nth reading of SENSOR from its first, withhold the rest."),
+        click.option("--time-offset", "time_offset", multiple=True, metavar="SENSOR:SECONDS",
+                     help="Add SECONDS to SENSOR's logged times (overrides sensors.SENSOR.time_offset_s)."),
+    )
+    for option in reversed(options):
+        command = option(command)
+    return command

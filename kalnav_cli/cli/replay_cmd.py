@@ -1,11 +1,13 @@
-"""``kalnav replay LOG... --out DIR``: pipeline.replay, then pipeline.write_outputs."""
+"""``kalnav replay LOG... --out DIR``: pipeline.replay_to_folder (outputs streamed to the folder)."""
 
 import sys
 import time
 
 import click
 
-from kalnav_cli.cli.options import config_option, force_option, format_option, out_option, set_option
+from kalnav_cli.cli.options import (
+    alteration_options, config_option, force_option, format_option, out_option, set_option,
+)
 
 
 @click.command()
@@ -18,30 +20,40 @@ from kalnav_cli.cli.options import config_option, force_option, format_option, o
 @click.option("--sort", is_flag=True, help="Sort each file's rows by time (stable) instead of failing.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress indicator and no result line.")
 @click.option("--strict", is_flag=True, help="Exit with status 1 when the health verdict is fail (outputs are still written).")
-def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, strict):
+@alteration_options
+def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, strict, **what_if):
     """Replay LOGS (CSV or Parquet) through the filter and write a run folder.
 
     The folder gets states, covariance and residuals tables, summary.json, summary.md and
     manifest.json. Events are processed in one total order: time, then sensor type priority,
-    then sensor name, then file position on the command line, then row.
+    then sensor name, then file position on the command line, then row. The what-if options
+    (--drop, --only, --outage, --decimate, --time-offset) change the run, not the log; the
+    manifest and summary record what they changed.
     """
+    from kalnav_cli.alterations import parse_alterations
     from kalnav_cli.errors import KalnavError
     from kalnav_cli.health import failures
-    from kalnav_cli.pipeline import replay as run_replay
-    from kalnav_cli.pipeline import write_outputs
+    from kalnav_cli.pipeline import replay_to_folder
 
+    alterations = parse_alterations(**what_if)
     progress = ProgressBar() if not quiet and sys.stderr.isatty() else None
-    result = run_replay(
-        logs,
-        config_path,
-        overrides,
-        sort=sort,
-        command_line=["kalnav", *click.get_current_context().meta["kalnav.argv"]],
-        progress=progress,
-    )
-    if progress is not None:
-        progress.close()
-    path = write_outputs(result, out_dir, fmt=fmt, force=force, input_paths=logs)
+    try:
+        result = replay_to_folder(
+            logs,
+            out_dir,
+            config_path,
+            overrides,
+            sort=sort,
+            command_line=["kalnav", *click.get_current_context().meta["kalnav.argv"]],
+            progress=progress,
+            alterations=alterations,
+            fmt=fmt,
+            force=force,
+        )
+    finally:
+        if progress is not None:
+            progress.close()
+    path = out_dir
     if not quiet:
         s = result.summary
         click.echo(
@@ -49,6 +61,10 @@ def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, stric
             f"{s['accepted']} accepted, {s['rejected']} rejected; "
             f"{len(s['warnings'])} warning(s); wrote {path}"
         )
+        if "alterations" in s:
+            withheld = sum(c["withheld"] for c in s["alterations"]["sensors"].values())
+            click.echo(f"kalnav: what-if run: {withheld} reading(s) withheld, "
+                       f"{' '.join(s['alterations']['specs']) or 'time offsets of the config'}")
     health = result.summary["health"]
     if strict and health["overall"] == "fail":
         raise KalnavError(f"health verdict fail (--strict): {failures(health)} (details in {path}/summary.md)")

@@ -9,6 +9,7 @@ import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from kalnav_cli.config import schema
 from kalnav_cli.config.toml_text import dump_toml
 
 _BANNER = (
@@ -32,11 +33,13 @@ class InitialConfig:
 
 @dataclass(frozen=True)
 class FilterConfig:
-    """``[filter]``: model name, nominal predict step T (s) and output rate (Hz, 0 = every step)."""
+    """``[filter]``: model name, nominal predict step T (s), output rate (Hz, 0 = every step) and
+    initialisation mode (``"absolute"``, ``"relative"`` or ``"first-readings"``, SPEC 11.6)."""
 
     model: str
     predict_step_s: float
     output_rate_hz: float
+    init: str
     initial: InitialConfig
 
 
@@ -91,6 +94,8 @@ class SensorConfig:
         Use the readings; apply the chi-square gate.
     gate_probability : float
         Gate probability in (0, 1).
+    time_offset_s : float
+        Added to the logged time of each reading to give its event time (s).
     params : Mapping
         Type-specific keys -> value (float, tuple of 3 floats or str), in schema order.
     """
@@ -100,13 +105,14 @@ class SensorConfig:
     enabled: bool
     gate: bool
     gate_probability: float
+    time_offset_s: float
     params: Mapping
 
-    def to_dict(self) -> dict:
-        """The sensor table as plain TOML data (name excluded: it is the table's key)."""
-        common = {"type": self.type, "enabled": self.enabled, "gate": self.gate,
-                  "gate_probability": self.gate_probability}
-        return _plain({**common, **self.params})
+    def to_dict(self, complete: bool = False) -> dict:
+        """The sensor table as plain TOML data (name excluded: it is the table's key); keys
+        ``omit_at_default`` at their default are left out unless ``complete``."""
+        common = {key.name: getattr(self, key.name) for key in schema.SENSOR_COMMON_KEYS}
+        return _plain(_shown({**common, **self.params}, schema.SENSOR_COMMON_KEYS, complete))
 
 
 @dataclass(frozen=True)
@@ -173,13 +179,19 @@ class Config:
     inputs: Mapping
     health: HealthConfig
 
-    def to_dict(self) -> dict:
-        """The effective configuration as a nested plain dict in a fixed key order."""
+    def to_dict(self, complete: bool = False) -> dict:
+        """The effective configuration as a nested plain dict in a fixed key order.
+
+        Keys marked ``omit_at_default`` in the schema are left out while at their default (so
+        the manifest and :attr:`sha256` of a run that does not use them stay as they were),
+        unless ``complete`` (the reference and starter files). Either form loads back into an
+        equal config.
+        """
         return {
-            "filter": _plain(self.filter),
+            "filter": _plain(_shown(dataclasses.asdict(self.filter), schema.FILTER.keys, complete)),
             "process_noise": _plain(self.process_noise),
             "vehicle": _plain(self.vehicle),
-            "sensors": {name: sensor.to_dict() for name, sensor in self.sensors.items()},
+            "sensors": {name: sensor.to_dict(complete) for name, sensor in self.sensors.items()},
             "inputs": {name: mapping.to_dict() for name, mapping in self.inputs.items()},
             "health": _plain(self.health),
         }
@@ -192,6 +204,13 @@ class Config:
     def sha256(self) -> str:
         """Hex SHA-256 of :meth:`to_toml` (UTF-8)."""
         return hashlib.sha256(self.to_toml().encode("utf-8")).hexdigest()
+
+
+def _shown(table: dict, keys: tuple, complete: bool) -> dict:
+    """``table`` without the entries of ``keys`` marked ``omit_at_default`` that hold their
+    default (all of them kept when ``complete``)."""
+    hidden = {key.name for key in keys if key.omit_at_default and not complete and table.get(key.name) == key.default}
+    return {name: value for name, value in table.items() if name not in hidden}
 
 
 def _plain(value):

@@ -89,6 +89,11 @@ class Key:
         Allowed strings of a CHOICE key.
     label : str
         What a CHOICE value is called in errors ("unknown sensor type 'x'").
+    omit_at_default : bool
+        True for a key whose default leaves a replay exactly as it was before the key existed:
+        the effective config (:meth:`~kalnav_cli.config.model.Config.to_dict`, hence the
+        manifest and the config hash) lists it only when it is set to another value, so that
+        runs not using it keep byte-identical outputs. The reference and starter files list it.
     """
 
     name: str
@@ -99,6 +104,7 @@ class Key:
     range: Range | None = None
     choices: tuple = ()
     label: str = "value"
+    omit_at_default: bool = False
 
 
 @dataclass(frozen=True)
@@ -124,6 +130,13 @@ FILTER = Table("filter", "The estimator and its time base.", (
         "s", Range(0, 10, low_open=True)),
     Key("output_rate_hz", NUMBER, 0.0,
         "Rate of the output state rows; 0 writes a state row every predict step.", "Hz", ge(0)),
+    Key("init", CHOICE, "absolute",
+        "Initial state (SPEC 11.6). absolute: the [filter.initial] values and sigmas. relative: "
+        "position zero with zero uncertainty, the rest as absolute. first-readings: each state "
+        "from its first usable reading with that reading's sigma, the rest as absolute (README: "
+        "Initialisation).",
+        choices=("absolute", "relative", "first-readings"), label="initialisation mode",
+        omit_at_default=True),
 ))
 
 FILTER_INITIAL = Table("filter.initial", "Initial state and its standard deviations (SPEC 11.6).", (
@@ -209,6 +222,10 @@ SENSOR_COMMON_KEYS = (
         "Gate probability: a reading is rejected when its NIS exceeds the chi-square quantile "
         "of this probability with as many degrees of freedom as the sensor has fields.",
         "", Range(0, 1, low_open=True, high_open=True)),
+    Key("time_offset_s", NUMBER, 0.0,
+        "Latency correction: a reading's event time is its logged time plus this; events are "
+        "ordered by event time. kalnav replay --time-offset overrides it.", "s",
+        omit_at_default=True),
 )
 
 

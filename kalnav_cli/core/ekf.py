@@ -18,27 +18,35 @@ from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
 
 @jit
 def predict_work():
-    """Scratch space of :func:`predict`: F, F P, F P F^T (each (8, 8)), R_b2n and Omega ((3, 3))."""
-    return (np.empty((N_STATES, N_STATES)), np.empty((N_STATES, N_STATES)), np.empty((N_STATES, N_STATES)),
-            np.empty((3, 3)), np.empty((3, 3)))
+    """Scratch space of :func:`predict`: F ((8, 8), zero outside its non-zero pattern), R_b2n and
+    Omega ((3, 3) each)."""
+    return np.zeros((N_STATES, N_STATES)), np.empty((3, 3)), np.empty((3, 3))
 
 
 @jit
-def _f_product(F, M, out):
-    """``out = F @ M`` over the possible non-zeros of F only (:data:`~kalnav_cli.core.kinematics.F_NONZEROS`, SPEC 3.3).
+def _phi_times(F, M, dt):
+    """``M <- (I + F dt) M`` in place, over the possible non-zeros of F only (SPEC 3.3).
 
-    Written out term by term: the rows of v and wz are zero, the others have two or three terms.
+    Column by column: the five rows F reads (v, pitch, roll, yaw, wz) are taken before any row
+    is written; rows v and wz of F are zero, so those rows of M are unchanged. ``M`` may be a
+    transposed view, which makes the same pass ``M <- M (I + F dt)^T``.
     """
+    # the 16 terms as locals: M may share memory with F as far as the compiler knows, so terms
+    # read from F would be reloaded after every store into M
+    x_v, x_pitch, x_yaw = dt * F[X, V], dt * F[X, PITCH], dt * F[X, YAW]
+    y_v, y_pitch, y_yaw = dt * F[Y, V], dt * F[Y, PITCH], dt * F[Y, YAW]
+    z_v, z_pitch = dt * F[Z, V], dt * F[Z, PITCH]
+    pitch_roll, pitch_wz = dt * F[PITCH, ROLL], dt * F[PITCH, WZ]
+    roll_pitch, roll_roll, roll_wz = dt * F[ROLL, PITCH], dt * F[ROLL, ROLL], dt * F[ROLL, WZ]
+    yaw_pitch, yaw_roll, yaw_wz = dt * F[YAW, PITCH], dt * F[YAW, ROLL], dt * F[YAW, WZ]
     for c in range(N_STATES):
         m_v, m_pitch, m_roll, m_yaw, m_wz = M[V, c], M[PITCH, c], M[ROLL, c], M[YAW, c], M[WZ, c]
-        out[X, c] = F[X, V] * m_v + F[X, PITCH] * m_pitch + F[X, YAW] * m_yaw
-        out[Y, c] = F[Y, V] * m_v + F[Y, PITCH] * m_pitch + F[Y, YAW] * m_yaw
-        out[Z, c] = F[Z, V] * m_v + F[Z, PITCH] * m_pitch
-        out[V, c] = 0.0
-        out[PITCH, c] = F[PITCH, ROLL] * m_roll + F[PITCH, WZ] * m_wz
-        out[ROLL, c] = F[ROLL, PITCH] * m_pitch + F[ROLL, ROLL] * m_roll + F[ROLL, WZ] * m_wz
-        out[YAW, c] = F[YAW, PITCH] * m_pitch + F[YAW, ROLL] * m_roll + F[YAW, WZ] * m_wz
-        out[WZ, c] = 0.0
+        M[X, c] += x_v * m_v + x_pitch * m_pitch + x_yaw * m_yaw
+        M[Y, c] += y_v * m_v + y_pitch * m_pitch + y_yaw * m_yaw
+        M[Z, c] += z_v * m_v + z_pitch * m_pitch
+        M[PITCH, c] += pitch_roll * m_roll + pitch_wz * m_wz
+        M[ROLL, c] += roll_pitch * m_pitch + roll_roll * m_roll + roll_wz * m_wz
+        M[YAW, c] += yaw_pitch * m_pitch + yaw_roll * m_roll + yaw_wz * m_wz
 
 
 @jit
@@ -49,10 +57,11 @@ def predict(x, P, dt, q_body, work):
     ``Phi = I + F(x_k) dt`` and gets ``Q = Gamma diag(q dt) Gamma^T`` at the prior state
     (SPEC 2, 3.4, 5)::
 
-        P- = Phi P Phi^T + Q = P + dt (F P + (F P)^T) + dt^2 F P F^T + Q
+        P- = Phi P Phi^T + Q
 
-    The products with F run over its 16 possible non-zeros only
-    (:data:`~kalnav_cli.core.kinematics.F_NONZEROS`, :func:`_f_product`).
+    ``Phi P Phi^T`` is formed as two in-place passes over the 16 possible non-zeros of F
+    (:data:`~kalnav_cli.core.kinematics.F_NONZEROS`, :func:`_phi_times`): ``P <- Phi P``, then
+    ``P <- P Phi^T``; the two triangles are then averaged, so P stays exactly symmetric.
 
     Parameters
     ----------
@@ -67,17 +76,17 @@ def predict(x, P, dt, q_body, work):
     work : tuple
         Scratch space from :func:`predict_work`, overwritten.
     """
-    F, FP, FPFt, R, Om = work
+    F, R, Om = work
     trig = attitude_trig(x[PITCH], x[ROLL], x[YAW])
     fill_system_jacobian(x[V], x[WZ], trig, F)
     fill_rotation_nav_body(trig, R)
     fill_euler_rate_matrix(trig, Om)
-    _f_product(F, P, FP)
-    # F P F^T = F (F P)^T, P being symmetric
-    _f_product(F, FP.T, FPFt)
+    # P <- Phi P, then P <- (Phi P) Phi^T (the same pass on the transposed view)
+    _phi_times(F, P, dt)
+    _phi_times(F, P.T, dt)
     for i in range(N_STATES):
-        for c in range(i, N_STATES):
-            value = P[i, c] + dt * (FP[i, c] + FP[c, i]) + dt * dt * 0.5 * (FPFt[i, c] + FPFt[c, i])
+        for c in range(i + 1, N_STATES):
+            value = 0.5 * (P[i, c] + P[c, i])
             P[i, c] = value
             P[c, i] = value
     add_process_noise(P, R, Om, q_body, dt)
@@ -116,8 +125,8 @@ def scalar_update(x, P, H, innovation, r_var, ph):
 
         S = H P H^T + R ;  K = P H^T / S ;  x += K nu ;  P -= (P H^T)(P H^T)^T / S
 
-    Equal to the Joseph form for the optimal gain; ``P[i, c] -= ph_i ph_c / S`` keeps P
-    exactly symmetric, and the replay loop checks that its diagonal stays positive.
+    Equal to the Joseph form for the optimal gain; the upper triangle is updated and mirrored,
+    so P stays exactly symmetric, and the replay loop checks that its diagonal stays positive.
 
     Parameters
     ----------
@@ -149,11 +158,14 @@ def apply_update(x, P, ph, innovation, S):
     x[PITCH] = wrap_scalar(x[PITCH])
     x[ROLL] = wrap_scalar(x[ROLL])
     x[YAW] = wrap_scalar(x[YAW])
-    # P -= (P H^T)(P H^T)^T / S
+    # P -= (P H^T)(P H^T)^T / S, on the upper triangle, mirrored (P stays exactly symmetric)
     inv_S = 1.0 / S
     for i in range(N_STATES):
-        for c in range(N_STATES):
-            P[i, c] -= ph[i] * ph[c] * inv_S
+        k_i = ph[i] * inv_S
+        for c in range(i, N_STATES):
+            value = P[i, c] - k_i * ph[c]
+            P[i, c] = value
+            P[c, i] = value
 
 
 @jit

@@ -51,5 +51,13 @@ numba.config.CACHE_DIR = _cache_dir()
 
 
 def jit(func):
-    """Compile ``func`` in nopython mode with caching; the plain function under NUMBA_DISABLE_JIT."""
-    return numba.njit(cache=True)(func)
+    """Compile ``func`` in nopython mode with caching; the plain function under NUMBA_DISABLE_JIT.
+
+    ``nogil=True``: the compiled loop releases the GIL, so the output writer's thread encodes and
+    writes the previous chunk meanwhile. ``error_model="numpy"``: a division by zero gives inf
+    or NaN, as in NumPy, instead of a
+    test and a raised exception around every division (measured: a predict took 1.6x as long
+    with the tests). The loop checks its results for finiteness itself (ledger reason
+    ``innovation_invalid``, the covariance check).
+    """
+    return numba.njit(cache=True, nogil=True, error_model="numpy")(func)

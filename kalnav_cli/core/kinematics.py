@@ -67,15 +67,17 @@ def system_jacobian(x, F):
     F : numpy.ndarray, shape (8, 8)
         Filled with the Jacobian (every entry written).
     """
+    F[:, :] = 0.0
     fill_system_jacobian(x[V], x[WZ], attitude_trig(x[PITCH], x[ROLL], x[YAW]), F)
 
 
 @jit
 def fill_system_jacobian(v, wz, trig, F):
-    """:func:`system_jacobian` from the speed, the yaw rate and :func:`~kalnav_cli.core.rotation.attitude_trig`."""
+    """Write the entries of :data:`F_NONZEROS` of :func:`system_jacobian` into ``F`` from the
+    speed, the yaw rate and :func:`~kalnav_cli.core.rotation.attitude_trig`; the other entries
+    are left as they are (zero them once)."""
     cth, sth, cph, sph, cps, sps = trig
     tth = sth / cth
-    F[:, :] = 0.0
     F[X, V] = -sps * cth
     F[X, PITCH] = v * sps * sth
     F[X, YAW] = -v * cps * cth

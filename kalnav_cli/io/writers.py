@@ -11,6 +11,8 @@ import math
 import os
 import shutil
 import tempfile
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +20,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from kalnav_cli.coded import Coded
 from kalnav_cli.errors import LogFormatError, OutputError
 from kalnav_cli.io.tables import file_format
 
@@ -28,7 +31,7 @@ TABLE_EXTENSIONS = {"parquet": ".parquet", "csv": ".csv"}
 PARQUET_OPTIONS = {
     "version": "2.6",
     "compression": "zstd",
-    "compression_level": 3,
+    "compression_level": 1,
     "row_group_size": 1 << 20,
     "data_page_version": "1.0",
     "write_statistics": True,
@@ -43,8 +46,8 @@ def write_run(out_dir, tables: dict, documents: dict, fmt="parquet", force=False
     out_dir : str or Path
         The folder to create (its parents are created as needed).
     tables : dict
-        Table name -> dict column name -> 1-D numpy array (float, int, bool) or list/array
-        of str; written as ``<name>.parquet`` or ``<name>.csv``.
+        Table name -> dict column name -> 1-D numpy array (float, int, bool), list/array of
+        str, or :class:`Coded` text; written as ``<name>.parquet`` or ``<name>.csv``.
     documents : dict
         File name -> dict (written as JSON: indent 2, keys in the given order, NaN/inf as
         null, trailing newline), str (written as UTF-8 text, unchanged) or bytes (as they are).
@@ -66,31 +69,132 @@ def write_run(out_dir, tables: dict, documents: dict, fmt="parquet", force=False
         Existing non-empty folder without ``force``, ``out_dir`` is a file or holds an input,
         a bad table/document name or column, or a write failure (nothing is left behind).
     """
-    out_dir = Path(out_dir)
-    extension = _extension(fmt)
-    check_output_folder(out_dir, force, input_paths)
-    _check_names(tables, documents, extension)
-    target = out_dir.resolve()
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=target.parent))
-        # mkdtemp makes the folder private (0700); a run folder gets the usual umask permissions
-        staging.chmod(0o777 & ~_current_umask())
-    except OSError as exc:
-        raise OutputError(f"{out_dir}: cannot create: {exc}") from None
-    try:
+    _check_names(tables, documents, _extension(fmt))
+    with RunWriter(out_dir, fmt, force, input_paths) as run:
         for name, columns in tables.items():
-            write_table(staging / f"{name}{extension}", columns, fmt)
-        for name, document in documents.items():
-            (staging / name).write_bytes(_document_bytes(name, document))
-        _swap_in(staging, target)
-    except OSError as exc:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise OutputError(f"{out_dir}: cannot write: {exc}") from None
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
-    return out_dir
+            run.write_table(name, columns)
+        return run.finish(documents)
+
+
+class RunWriter:
+    """A run folder written piece by piece, put in place atomically by :meth:`finish`.
+
+    Use as a context manager: tables (whole through :meth:`write_table`, or chunk by chunk
+    through :meth:`append`) go into a hidden staging folder beside ``out_dir``; :meth:`finish`
+    adds the documents and renames the folder into place. Leaving the block without finishing
+    (an error) removes the staging folder, so a failure never leaves a partial run folder.
+    Raises :class:`OutputError` as :func:`write_run` does.
+
+    Appended chunks are encoded and written by one background thread, in the order given,
+    while the caller goes on (the replay loop runs without the GIL); at most
+    :attr:`MAX_PENDING` chunks wait at a time.
+    """
+
+    MAX_PENDING = 3
+
+    def __init__(self, out_dir, fmt="parquet", force=False, input_paths=()):
+        self.out_dir = Path(out_dir)
+        self.fmt = fmt
+        self.extension = _extension(fmt)
+        check_output_folder(self.out_dir, force, input_paths)
+        self.target = self.out_dir.resolve()
+        self.open_tables = {}
+        self.staging = None
+        self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kalnav-writer")
+        self.pending = deque()
+
+    def __enter__(self):
+        try:
+            self.target.parent.mkdir(parents=True, exist_ok=True)
+            self.staging = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.tmp-", dir=self.target.parent))
+            # mkdtemp makes the folder private (0700); a run folder gets the usual umask permissions
+            self.staging.chmod(0o777 & ~_current_umask())
+        except OSError as exc:
+            raise OutputError(f"{self.out_dir}: cannot create: {exc}") from None
+        return self
+
+    def __exit__(self, exc_type, exc, traceback):
+        self.worker.shutdown(wait=True, cancel_futures=True)
+        for table in self.open_tables.values():
+            table.close()
+        if self.staging is not None and self.staging.exists():
+            shutil.rmtree(self.staging, ignore_errors=True)
+        if isinstance(exc, OSError):
+            raise OutputError(f"{self.out_dir}: cannot write: {exc}") from None
+        return False
+
+    def append(self, name: str, columns: dict):
+        """Add rows to table ``name`` (opened on first use; columns as for :func:`write_table`,
+        the first chunk fixing names and types). The columns are copied: the caller may reuse
+        its arrays at once."""
+        if name not in self.open_tables:
+            self.open_tables[name] = TableWriter(self.staging / f"{name}{self.extension}", self.fmt)
+        copied = {key: _copy_column(column) for key, column in columns.items()}
+        self.pending.append(self.worker.submit(self.open_tables[name].append, copied))
+        while len(self.pending) > self.MAX_PENDING:
+            self.pending.popleft().result()
+
+    def write_table(self, name: str, columns: dict):
+        """Write a whole table at once (:func:`write_table`)."""
+        write_table(self.staging / f"{name}{self.extension}", columns, self.fmt)
+
+    def finish(self, documents: dict) -> Path:
+        """Wait for the appended chunks, close the tables, write the documents and rename the
+        folder into place."""
+        _check_names({}, documents, self.extension)
+        try:
+            while self.pending:
+                self.pending.popleft().result()
+            for table in self.open_tables.values():
+                table.close()
+            for name, document in documents.items():
+                (self.staging / name).write_bytes(_document_bytes(name, document))
+            _swap_in(self.staging, self.target)
+        except OSError as exc:
+            raise OutputError(f"{self.out_dir}: cannot write: {exc}") from None
+        return self.out_dir
+
+
+def _copy_column(column):
+    if isinstance(column, Coded):
+        return Coded(column.codes.copy(), column.labels)
+    if isinstance(column, np.ndarray):
+        return column.copy()
+    return column
+
+
+class TableWriter:
+    """One output table written in chunks: each :meth:`append` adds rows (a Parquet row group,
+    or CSV lines after one header). The columns of the first chunk fix the schema."""
+
+    def __init__(self, path: Path, fmt: str):
+        self.path, self.fmt = path, fmt
+        self.writer = None
+        self.schema = None
+
+    def append(self, columns: dict):
+        """Add rows; ``columns`` as for :func:`write_table`, with the first chunk's names and types."""
+        table = _arrow_table(self.path, columns)
+        if self.writer is None:
+            self.schema = table.schema
+            if self.fmt == "csv":
+                self.writer = pacsv.CSVWriter(str(self.path), table.schema)
+            else:
+                text = [field.name for field in table.schema if pa.types.is_string(field.type)]
+                options = {k: v for k, v in PARQUET_OPTIONS.items() if k != "row_group_size"}
+                self.writer = pq.ParquetWriter(str(self.path), table.schema, use_dictionary=text, **options)
+        elif table.schema != self.schema:
+            raise OutputError(f"{self.path}: a chunk's columns differ from the first chunk's")
+        if self.fmt == "csv":
+            self.writer.write_table(table)
+        else:
+            self.writer.write_table(table, row_group_size=PARQUET_OPTIONS["row_group_size"])
+
+    def close(self):
+        """Finish the file (idempotent)."""
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
 
 
 def _current_umask() -> int:
@@ -197,22 +301,30 @@ def write_table(path, columns: dict, fmt: str):
         Unknown format, a column of unsupported type or shape, or unequal column lengths.
     """
     _extension(fmt)
+    table = _arrow_table(path, columns)
+    if fmt == "csv":
+        pacsv.write_csv(table, str(path))
+        return
+    text = [field.name for field in table.schema if pa.types.is_string(field.type)]
+    pq.write_table(table, str(path), use_dictionary=text, **PARQUET_OPTIONS)
+
+
+def _arrow_table(path, columns: dict) -> pa.Table:
+    """The columns as one pyarrow table (every column of one length)."""
     arrays = {name: _arrow_column(path, name, values) for name, values in columns.items()}
     lengths = {name: len(array) for name, array in arrays.items()}
     if len(set(lengths.values())) > 1:
         listed = ", ".join(f"{name}: {length}" for name, length in lengths.items())
         raise OutputError(f"{path}: columns differ in length ({listed})")
-    table = pa.table(arrays)
-    if fmt == "csv":
-        pacsv.write_csv(table, str(path))
-        return
-    text = [name for name, array in arrays.items() if pa.types.is_string(array.type)]
-    pq.write_table(table, str(path), use_dictionary=text, **PARQUET_OPTIONS)
+    return pa.table(arrays)
 
 
 def _arrow_column(path, name: str, values) -> pa.Array:
     """One output column as a pyarrow array (numbers and bools as they are, text as string)."""
     where = f"{path}: column {name!r}"
+    if isinstance(values, Coded):
+        labels = pa.array(list(values.labels), type=pa.string())
+        return pa.DictionaryArray.from_arrays(pa.array(values.codes, type=pa.int32()), labels).cast(pa.string())
     if isinstance(values, np.ndarray) and values.dtype.kind in "fiub":
         if values.ndim != 1:
             raise OutputError(f"{where}: expected a 1-D array, got shape {values.shape}")

@@ -12,6 +12,8 @@ NOT_FINITE = 4    # the reading (or its sigma) is +-inf
 MISSING = 5       # the row carries none of its sensor's fields
 DUPLICATE = 6     # exact repeat of an earlier row of the same file
 INVALID = 7       # the innovation or its variance came out non-finite or non-positive
+WITHHELD = 8      # withheld by a what-if alteration of the run (--drop, --only, --outage, --decimate)
+INITIALISATION = 9  # consumed by filter.init = "first-readings": it set initial states, not applied again
 
 #: Name of each reason code, as written in ``residuals.reason``.
 REASON_NAMES = (
@@ -23,6 +25,8 @@ REASON_NAMES = (
     "missing",
     "duplicate",
     "innovation_invalid",
+    "withheld",
+    "initialisation",
 )
 
 #: Loop status codes.

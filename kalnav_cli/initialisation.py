@@ -1,0 +1,167 @@
+"""The initial state and covariance of a replay by ``filter.init`` (SPEC 11.6).
+
+The filter starts at the first event time ``t0`` with ``x0``, ``P0``:
+
+``absolute``
+    The ``[filter.initial]`` values and sigmas (``x_config``, ``P_config``).
+``relative``
+    Relative navigation: position ``r = 0`` with ``P_rr = 0`` (its rows and columns zero), the
+    rest as configured; the position uncertainty grows from zero as the speed and heading
+    uncertainties propagate into it.
+``first-readings``
+    Each state from its first usable reading (in event order, not withheld, disabled or a
+    duplicate, the component and its sigma finite) of a sensor type with a field of the
+    state's name: position ``x, y, z`` from ``gps`` or ``survey``, ``pitch`` and ``roll`` from
+    ``ahrs``, ``yaw`` from ``compass`` or ``ahrs``, ``v`` from ``encoder`` or ``doppler``,
+    ``wz`` from ``gyro``. Each of these models measures its state with unit slope,
+    ``h(x) = x_k + c(x)`` (``c`` = the lever arm term ``R_b2n a`` of a fix, else 0), so the state
+    is ``x_k = z - c(x0)`` with variance ``sigma_z^2 + sum_j H_j^2 P_jj`` (j != k: the lever arm's
+    share of the attitude uncertainty), ``h`` and ``H`` being the model's own. Speed, attitude and
+    rate are set first, so a fix's lever arm is turned by the initialised attitude. States with
+    no such reading keep the configured value and sigma. The readings used are consumed: the
+    replay ledgers them ``initialisation`` instead of applying them a second time.
+
+    A fix later than ``t0``: the run still starts at ``t0`` (the earlier readings are used),
+    with the position of the fix and its variance inflated by the distance the vehicle could
+    have moved in ``dt = t_fix - t0``, ``d = (|v0| + 3 sigma_v0) dt + a_max dt^2 / 2`` on each
+    axis (``v0``, ``sigma_v0``: the initial speed and its sigma; ``a_max``: the config's bound on
+    the acceleration). The filter then dead-reckons from ``t0`` and the next fixes correct it.
+    Speed, attitude and rate readings are taken as they are, whenever they come.
+
+numpy only; the readings are converted and given sigmas by the models' ``convert`` and
+``noise_sigma`` before they get here (:func:`kalnav_cli.pipeline.measurements`).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kalnav_cli.core.state import N_STATES, PITCH, POSITION, ROLL, STATE_NAMES, V, WZ, X, Y, YAW, Z
+from kalnav_cli.models.dispatch import measure
+from kalnav_cli.models.registry import SENSOR_TYPES
+
+#: The values of ``filter.init``.
+MODES = ("absolute", "relative", "first-readings")
+
+#: Order in which "first-readings" sets the states: directly measured ones before the position,
+#: whose fixes depend on the attitude through the lever arm.
+FIRST_READINGS_ORDER = (V, PITCH, ROLL, YAW, WZ, X, Y, Z)
+
+#: Multiple of the initial speed sigma in the bound on the distance moved before the first fix.
+SPEED_SIGMA_MULTIPLE = 3.0
+
+
+@dataclass(frozen=True)
+class Initialisation:
+    """The filter's start.
+
+    Attributes
+    ----------
+    x0 : numpy.ndarray, shape (8,)
+        Initial state (SI units, radians).
+    P0 : numpy.ndarray, shape (8, 8)
+        Initial covariance.
+    used : numpy.ndarray of int
+        Indices (into the readings given) of the readings that set states, sorted.
+    record : dict
+        ``{"mode": ..., "states": {name: {"from", "t", "value", "sigma"}}}`` for the manifest and
+        summary: ``from`` is ``"config"``, ``"relative"`` or the name of the sensor whose reading
+        set the state, ``t`` the time of that reading (``t0`` otherwise), ``value`` and ``sigma``
+        in SI units and radians.
+    """
+
+    x0: np.ndarray
+    P0: np.ndarray
+    used: np.ndarray
+    record: dict
+
+
+def initial_estimate(mode, x_config, P_config, t, sensor, z, sigma, usable, sensors, a_max_mps2) -> Initialisation:
+    """Initial state and covariance of a replay (see the module docstring).
+
+    Parameters
+    ----------
+    mode : str
+        One of :data:`MODES`.
+    x_config : numpy.ndarray, shape (8,)
+        ``[filter.initial]`` state.
+    P_config : numpy.ndarray, shape (8, 8)
+        ``[filter.initial]`` covariance (diagonal).
+    t : numpy.ndarray, shape (n,)
+        Event times (s), in event order; ``t[0]`` is the start of the run.
+    sensor : numpy.ndarray of int, shape (n,)
+        Sensor index of each reading.
+    z, sigma : numpy.ndarray, shape (n, 3)
+        Converted readings and their sigmas (NaN absent).
+    usable : numpy.ndarray of bool, shape (n,)
+        Readings the replay would apply (not withheld, disabled or duplicate).
+    sensors : SensorTable
+        The configured sensors (``names``, ``types``, ``code``, ``params``;
+        :class:`kalnav_cli.pipeline.SensorTable`).
+    a_max_mps2 : float
+        Largest acceleration of the vehicle (m/s^2), for a fix later than ``t[0]``.
+
+    Returns
+    -------
+    Initialisation
+    """
+    t0 = float(t[0])
+    x0 = np.array(x_config, dtype=float)
+    P0 = np.array(P_config, dtype=float)
+    source = ["config"] * N_STATES
+    t_set = [t0] * N_STATES
+    used = []
+    if mode == "relative":
+        x0[POSITION] = 0.0
+        P0[POSITION, :] = 0.0
+        P0[:, POSITION] = 0.0
+        source[POSITION] = ["relative"] * 3
+    elif mode == "first-readings":
+        for k in FIRST_READINGS_ORDER:
+            found = _first_reading(STATE_NAMES[k], sensor, z, sigma, usable, sensors)
+            if found is None:
+                continue
+            e, c = found
+            s = sensor[e]
+            H = np.zeros(N_STATES)
+            h = measure(sensors.code[s], c, x0, sensors.params[s], H)
+            # h(x) = x_k + c(x) with unit slope: x_k = z - c(x0) = z - (h(x0) - x_k)
+            x0[k] = z[e, c] - (h - x0[k])
+            others = np.arange(N_STATES) != k
+            # var = sigma_z^2 + sum_{j != k} H_j^2 P_jj
+            variance = sigma[e, c] ** 2 + np.sum(H[others] ** 2 * np.diag(P0)[others])
+            if X <= k <= Z and t[e] > t0:
+                variance += _distance_bound(t[e] - t0, x0[V], np.sqrt(P0[V, V]), a_max_mps2) ** 2
+            P0[k, :] = P0[:, k] = 0.0
+            P0[k, k] = variance
+            source[k], t_set[k] = sensors.names[s], float(t[e])
+            used.append(e)
+    states = {
+        name: {"from": source[k], "t": t_set[k], "value": float(x0[k]), "sigma": float(np.sqrt(P0[k, k]))}
+        for k, name in enumerate(STATE_NAMES)
+    }
+    return Initialisation(x0, P0, np.unique(np.array(used, dtype=np.int64)), {"mode": mode, "states": states})
+
+
+def _first_reading(state_name, sensor, z, sigma, usable, sensors):
+    """``(reading, component)`` of the first usable reading measuring ``state_name``, or None."""
+    component = np.array([
+        SENSOR_TYPES[type_name].fields.index(state_name) if state_name in SENSOR_TYPES[type_name].fields else -1
+        for type_name in sensors.types
+    ])
+    c = component[sensor]
+    rows = np.arange(sensor.size)
+    measured = c >= 0
+    value = np.where(measured, z[rows, c], np.nan)
+    value_sigma = np.where(measured, sigma[rows, c], np.nan)
+    candidates = usable & measured & np.isfinite(value) & np.isfinite(value_sigma)
+    if not candidates.any():
+        return None
+    e = int(np.argmax(candidates))
+    return e, int(c[e])
+
+
+def _distance_bound(dt_s, v0_mps, sigma_v0_mps, a_max_mps2):
+    """Farthest the vehicle can move in ``dt_s`` from speed ``v0`` (m)."""
+    # d = (|v0| + 3 sigma_v0) dt + a_max dt^2 / 2
+    return (abs(v0_mps) + SPEED_SIGMA_MULTIPLE * sigma_v0_mps) * dt_s + 0.5 * a_max_mps2 * dt_s**2

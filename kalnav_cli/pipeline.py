@@ -35,6 +35,7 @@ from kalnav_cli.models.registry import ALL_FIELDS, MAX_FIELDS, SENSOR_TYPES
 from kalnav_cli.replay import records
 from kalnav_cli.replay.engine import LEDGER_COLUMNS, N_COVARIANCE, ledger_rows, run_filter
 from kalnav_cli.replay.events import event_order, sensor_ranks
+from kalnav_cli.replay.policy import loop_options, sensor_policy
 from kalnav_cli.summary import build_summary, summary_markdown
 
 #: Version of the layout of the output tables and documents.
@@ -141,29 +142,30 @@ def process_noise_density(config: Config) -> np.ndarray:
     )
 
 
-def measurements(log, sensors: SensorTable, sensor_of_row):
-    """Convert raw readings to measurements and attach their sigmas.
+def measurements(values, sigmas, sensors: SensorTable, sensor_of_row):
+    """Convert raw readings to measurements and attach their sigmas, in place.
 
-    Returns
-    -------
-    z : numpy.ndarray, shape (n, 3)
-        Readings converted by each model (slant, heading convention, steering ratio), NaN absent.
-    sigma : numpy.ndarray, shape (n, 3)
-        Per-row override where given, else the model's noise model on the converted reading.
+    Parameters
+    ----------
+    values : numpy.ndarray, shape (n, 3)
+        Raw readings (NaN absent); replaced by the readings converted by each model (slant,
+        heading convention, steering ratio).
+    sigmas : numpy.ndarray, shape (n, 3)
+        Per-row sigma overrides (NaN where none); NaNs replaced by the model's noise model on
+        the converted reading.
+    sensors : SensorTable
+    sensor_of_row : numpy.ndarray of int, shape (n,)
     """
-    z = np.full_like(log.values, np.nan)
-    sigma = np.full_like(log.values, np.nan)
     for i, type_name in enumerate(sensors.types):
         rows = sensor_of_row == i
         if not rows.any():
             continue
         module = MODEL_MODULES[type_name]
-        z[rows] = module.convert(log.values[rows], sensors.params[i])
+        values[rows] = module.convert(values[rows], sensors.params[i])
         for c in range(sensors.dim[i]):
-            modelled = module.noise_sigma(z[rows, c], sensors.params[i], c)
-            override = log.sigmas[rows, c]
-            sigma[rows, c] = np.where(np.isnan(override), modelled, override)
-    return z, sigma
+            modelled = module.noise_sigma(values[rows, c], sensors.params[i], c)
+            override = sigmas[rows, c]
+            sigmas[rows, c] = np.where(np.isnan(override), modelled, override)
 
 
 @dataclass(frozen=True)
@@ -174,13 +176,14 @@ class PreparedReplay:
     ----------
     log : LogData
         The readings as read (file order), ``t`` being the event times (logged time plus the
-        sensor's time offset).
+        sensor's time offset); its ``values`` and ``sigmas`` are dropped (None) once converted
+        into ``event_z`` and the loop's sigmas, so that a long log's readings are held once.
     sensors : SensorTable
         The configured sensors.
     sensor_index : numpy.ndarray of int, shape (n,)
         Sensor of each reading (file order).
-    z : numpy.ndarray, shape (n, 3)
-        Converted readings (file order).
+    event_z : numpy.ndarray, shape (n, 3)
+        Converted readings in replay order (``event_z[i]`` is reading ``order[i]``).
     order : numpy.ndarray of int, shape (n,)
         The total order of events: reading indices in replay order.
     loop_arguments : tuple
@@ -191,16 +194,19 @@ class PreparedReplay:
     initialisation : dict or None
         Where each initial state came from (:class:`~kalnav_cli.initialisation.Initialisation`
         ``record``), None for ``filter.init = "absolute"`` (the ``[filter.initial]`` values).
+    ledger_size : int
+        Number of residual ledger rows the run will have.
     """
 
     log: object
     sensors: SensorTable
     sensor_index: np.ndarray
-    z: np.ndarray
+    event_z: np.ndarray
     order: np.ndarray
     loop_arguments: tuple
     alterations: "dict | None"
     initialisation: "dict | None"
+    ledger_size: int
 
 
 def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERATIONS) -> PreparedReplay:
@@ -217,7 +223,6 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
         raise KalnavError("no readings in " + ", ".join(str(p) for p in log_paths) + (f" ({found})" if found else ""))
 
     sensor_index = np.array([sensors.names.index(n) for n in log.sensor_names])[log.sensor]
-    z, sigma = measurements(log, sensors, sensor_index)
     skip = np.where(log.duplicate, records.DUPLICATE, 0)
     skip = np.where(sensors.enabled[sensor_index], skip, records.DISABLED)
     offsets_s = [config.sensors[name].time_offset_s for name in sensors.names]
@@ -227,18 +232,32 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
 
     rank = sensor_ranks(list(sensors.code), list(sensors.names))
     order = event_order(log.t, rank[sensor_index], log.file_index, log.row_index)
+    # the events in replay order, converted in place; the file-order readings are not kept (a
+    # long log's readings are held once)
+    event_t, event_sensor, event_skip = log.t[order], sensor_index[order], skip[order].astype(np.int64)
+    event_z = log.values[order]
+    log = dataclasses.replace(log, values=None)
+    event_sigma = log.sigmas[order]
+    log = dataclasses.replace(log, sigmas=None)
+    measurements(event_z, event_sigma, sensors, event_sensor)
+    event_rows = ledger_rows(event_z, event_sensor, sensors.dim)
 
-    init = initial_estimate(config.filter.init, *initial_state(config), log.t[order], sensor_index[order], z[order],
-                            sigma[order], skip[order] == 0, sensors, config.process_noise.a_max_mps2)
-    skip[order[init.used]] = records.INITIALISATION
+    init = initial_estimate(config.filter.init, *initial_state(config), event_t, event_sensor, event_z,
+                            event_sigma, event_skip == 0, sensors, config.process_noise.a_max_mps2)
+    event_skip[init.used] = records.INITIALISATION
     step = config.filter.predict_step_s
     output_step = step if config.filter.output_rate_hz == 0 else 1.0 / config.filter.output_rate_hz
+    zupt, failure = config.filter.zupt, config.filter.failure
+    options = loop_options(dataclasses.asdict(zupt) if zupt.enabled else None,
+                           dataclasses.asdict(failure) if failure.enabled else None,
+                           config.filter.control_tau_s, config.filter.pitch_limit_deg)
+    zupt_speed = [config.sensors[name].params.get("zupt_speed_mps", np.nan) for name in sensors.names]
     arguments = (
-        log.t[order],
-        sensor_index[order],
-        z[order],
-        sigma[order],
-        skip[order].astype(np.int64),
+        event_t,
+        event_sensor,
+        event_z,
+        event_sigma,
+        event_skip,
         sensors.code,
         sensors.dim,
         sensors.params,
@@ -249,10 +268,14 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
         step,
         output_step,
         process_noise_density(config),
-        ledger_rows(z[order], sensor_index[order], sensors.dim),
+        event_rows,
+        *sensor_policy(sensors.types, zupt_speed),
+        options,
+        np.diag(initial_state(config)[1]),
     )
     recorded_init = None if config.filter.init == "absolute" else init.record
-    return PreparedReplay(log, sensors, sensor_index, z, order, arguments, altered.record, recorded_init)
+    return PreparedReplay(log, sensors, sensor_index, event_z, order, arguments, altered.record, recorded_init,
+                          int(event_rows.sum()))
 
 
 def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, progress=None,
@@ -357,7 +380,7 @@ class _TableSink:
 
     def __init__(self, prepared, emit):
         self.prepared, self.emit = prepared, emit
-        self.kept = []
+        self.kept, self.n_kept = None, 0
         self.track = Track()
         self.emitted = set()
 
@@ -372,10 +395,28 @@ class _TableSink:
         residuals = tables["residuals"]
         first = np.ones(len(residuals["t"]), dtype=bool)
         first[1:] = ledger["ledger_event"][1:] != ledger["ledger_event"][:-1]
-        # copies (the loop reuses its buffers); dof fits int8
-        kept = {name: _compact_copy(residuals[name]) for name in SUMMARY_COLUMNS[:-1]}
-        kept["dof"] = kept["dof"].astype(np.int8)
-        self.kept.append(kept | {"first_of_reading": first})
+        self._keep(residuals | {"first_of_reading": first})
+
+    def _keep(self, residuals):
+        """Copy this chunk's :data:`SUMMARY_COLUMNS` into the run-long columns (allocated once
+        for every ledger row, so that nothing is joined at the end); codes as int16, dof int8."""
+        n = len(residuals["t"])
+        if self.kept is None:
+            size = self.prepared.ledger_size
+            self.kept = {}
+            for name in SUMMARY_COLUMNS:
+                column = residuals[name]
+                if isinstance(column, Coded):
+                    self.kept[name] = Coded(np.zeros(size, np.int16), column.labels)
+                else:
+                    self.kept[name] = np.zeros(size, np.int8 if name == "dof" else column.dtype)
+        for name in SUMMARY_COLUMNS:
+            column, target = residuals[name], self.kept[name]
+            if isinstance(column, Coded):
+                target.codes[self.n_kept:self.n_kept + n] = column.codes
+            else:
+                target[self.n_kept:self.n_kept + n] = column
+        self.n_kept += n
 
     def _emit(self, name, columns):
         self.emitted.add(name)
@@ -393,8 +434,8 @@ class _TableSink:
                 self._emit(name, tables[name])
 
     def kept_residuals(self) -> dict:
-        """The :data:`SUMMARY_COLUMNS` of every ledger row, joined."""
-        return _join(self.kept)
+        """The :data:`SUMMARY_COLUMNS` of every ledger row."""
+        return self.kept
 
 
 class Track:
@@ -460,17 +501,25 @@ def run_notes(prepared: PreparedReplay) -> dict:
     return {key: value for key, value in notes.items() if value is not None}
 
 
-def state_table(t, x, P_upper):
-    """``t``, each state, and ``sigma_<state>`` = sqrt(P_ii) (SI units, radians).
+def state_table(t, x, P_upper, zupt=None, ctrl=None):
+    """``t``, each state, ``sigma_<state>`` = sqrt(P_ii) (SI units, radians), then ``zupt`` and
+    ``x_ctrl, y_ctrl, z_ctrl`` when given.
 
     ``P_upper`` is P's upper triangle per row, shape (k, 36), in
-    :data:`~kalnav_cli.core.state.UPPER_TRIANGLE` order.
+    :data:`~kalnav_cli.core.state.UPPER_TRIANGLE` order; ``zupt`` (k,) whether the filter was
+    in zero-velocity mode; ``ctrl`` (k, 3) the controller track (the loop's state rows
+    ``"zupt"`` and ``"ctrl"``, :func:`~kalnav_cli.replay.engine.run_filter`).
     """
     table = {"t": t}
     for i, name in enumerate(STATE_NAMES):
         table[name] = x[:, i]
     for i, name in enumerate(STATE_NAMES):
         table[f"sigma_{name}"] = np.sqrt(np.clip(P_upper[:, UPPER_TRIANGLE.index((i, i))], 0.0, None))
+    if zupt is not None:
+        table["zupt"] = zupt
+    if ctrl is not None:
+        for i, name in enumerate(STATE_NAMES[X:Z + 1]):
+            table[f"{name}_ctrl"] = ctrl[:, i]
     return table
 
 
@@ -497,7 +546,7 @@ def residual_table(ledger, prepared):
         "sensor": Coded(sensor, sensors.names),
         "type": Coded(sensor, sensors.types),
         "field": Coded(sensors.field_codes[sensor, comp], ALL_FIELDS),
-        "z": prepared.z[event, comp],
+        "z": prepared.event_z[ledger["ledger_event"], comp],
         "predicted": ledger["ledger_predicted"],
         "innovation": ledger["ledger_innovation"],
         "innovation_sigma": ledger["ledger_innovation_sigma"],

@@ -170,7 +170,8 @@ def test_drop_and_only(clean_path):
     only = replay([clean_path], alterations=parse_alterations(only=["encoder,gyro,compass"]))
     for sensor in ("ahrs", "doppler", "gps", "steering", "survey"):
         assert set(reasons(only, sensor)) == {"withheld"}, sensor
-    assert reasons(only, "encoder")["accepted"] > 2900
+    encoder = reasons(only, "encoder")
+    assert encoder["accepted"] + encoder["zupt"] > 2900  # used, or withheld at rest by zero-velocity mode
     assert only.manifest["alterations"]["only"] == ["compass", "encoder", "gyro"]
 
 

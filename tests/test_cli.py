@@ -45,7 +45,7 @@ DEFAULT_SENSORS = tuple(sorted(load_config().sensors))
 KNOWN_SENSORS = ", ".join(DEFAULT_SENSORS)
 # lists that messages name, from the schema (so that a new key does not break these tests)
 SENSOR_TYPE_NAMES = ", ".join(sorted(SENSOR_TYPES))
-FILTER_KEYS = ", ".join(sorted([key.name for key in schema.FILTER.keys] + ["initial"]))
+FILTER_KEYS = ", ".join(sorted([key.name for key in schema.FILTER.keys] + ["initial", "zupt", "failure"]))
 GPS_KEYS = ", ".join(sorted(key.name for key in schema.sensor_keys("gps")))
 TOP_LEVEL_TABLES = ", ".join(sorted(schema.TOP_LEVEL))
 
@@ -689,7 +689,8 @@ def test_per_row_sigma_override_weakens_only_those_updates(real_log, baseline, t
     # only those rows: before the window nothing changes, elsewhere the sigmas stay ordinary
     before = res["t"] < 8.0
     np.testing.assert_array_equal(res.loc[before, "innovation_sigma"], base.loc[before, "innovation_sigma"])
-    assert (res.loc[~hit & res["sensor"].isin(["encoder", "doppler"]), "innovation_sigma"] < 1.0).all()
+    others = ~hit & res["sensor"].isin(["encoder", "doppler"]) & (res["reason"] != "zupt")  # zupt: no innovation
+    assert (res.loc[others, "innovation_sigma"] < 1.0).all()
     # 3 m/s errors at sigma 1000 m/s barely move the state ...
     for name in ("x", "y", "v", "yaw"):
         assert np.max(np.abs(wrong["states"][name] - right["states"][name])) < 1e-5, name

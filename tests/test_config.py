@@ -9,8 +9,8 @@ import pytest
 
 import kalnav_cli.config as config_package
 from kalnav_cli.config import (
-    DEFAULT_CONFIG_PATH, FilterConfig, InitialConfig, InputConfig, ProcessNoiseConfig,
-    SensorConfig, VehicleConfig, load_config, reference_toml, starter_toml,
+    DEFAULT_CONFIG_PATH, FailureConfig, FilterConfig, InitialConfig, InputConfig, ProcessNoiseConfig,
+    SensorConfig, VehicleConfig, ZuptConfig, load_config, reference_toml, starter_toml,
 )
 from kalnav_cli.config import schema, toml_text
 from kalnav_cli.errors import ConfigError
@@ -60,14 +60,19 @@ def test_builtin_default_is_the_sample_vehicle():
     assert params == {
         "ahrs": {"sigma_deg": 0.5, "yaw_sigma_factor": 3.0},
         "compass": {"sigma_deg": 2.0, "convention": "yaw_rad", "declination_deg": 0.0},
-        "doppler": {"sigma_min_mps": 0.05, "scale_factor": 0.02, "slant_deg": 30.0},
-        "encoder": {"sigma_min_mps": 0.02, "scale_factor": 0.01},
+        "doppler": {"sigma_min_mps": 0.05, "scale_factor": 0.02, "zupt_speed_mps": 0.2, "slant_deg": 30.0},
+        "encoder": {"sigma_min_mps": 0.02, "scale_factor": 0.01, "zupt_speed_mps": 0.1},
         "gps": {"sigma_m": (1.5, 1.5, 3.0), "lever_arm_body_m": (0.0, 1.0, 1.5)},
         "gyro": {"sigma_degps": 0.3},
         "steering": {"sigma_deg": 0.5, "steering_ratio": 1.0, "min_speed_mps": 0.3},
         "survey": {"sigma_m": (0.05, 0.05, 0.05), "lever_arm_body_m": (0.0, 0.0, 0.0)},
     }
     assert dict(cfg.inputs) == {}
+    assert cfg.filter.zupt == ZuptConfig(enabled=True, dwell_s=1.0, sigma_speed_mps=0.01, sigma_yaw_rate_degps=0.05)
+    assert cfg.filter.failure == FailureConfig(
+        enabled=True, max_consecutive_gated=5, min_gated_s=2.0, window_readings=50, max_gated_fraction=0.5,
+        recovery="inflate", inflate_factor=10.0, probation_s=30.0, probation_passes=10)
+    assert (cfg.filter.control_tau_s, cfg.filter.pitch_limit_deg) == (0.0, 89.0)
 
 
 def test_missing_keys_take_the_schema_defaults(tmp_path):
@@ -77,7 +82,7 @@ def test_missing_keys_take_the_schema_defaults(tmp_path):
     assert cfg.filter.initial.sigma_attitude_deg == (5.0, 5.0, 10.0)
     assert cfg.filter.initial.sigma_yaw_rate_degps == 5.0
     assert cfg.sensors["enc"] == SensorConfig("enc", "encoder", True, True, 0.997, 0.0,
-                                              {"sigma_min_mps": 0.02, "scale_factor": 0.01})
+                                              {"sigma_min_mps": 0.02, "scale_factor": 0.01, "zupt_speed_mps": 0.1})
     empty = load_config(write(tmp_path, "", "empty.toml"))
     assert dict(empty.sensors) == {} and empty.to_dict()["sensors"] == {}
 
@@ -113,8 +118,10 @@ def test_dataclass_fields_are_the_schema_keys():
     def fields(cls):
         return [f.name for f in dataclasses.fields(cls)]
 
-    assert fields(FilterConfig) == names(schema.FILTER.keys) + ["initial"]
+    assert fields(FilterConfig) == names(schema.FILTER.keys) + ["initial", "zupt", "failure"]
     assert fields(InitialConfig) == names(schema.FILTER_INITIAL.keys)
+    assert fields(ZuptConfig) == names(schema.FILTER_ZUPT.keys)
+    assert fields(FailureConfig) == names(schema.FILTER_FAILURE.keys)
     assert fields(ProcessNoiseConfig) == names(schema.PROCESS_NOISE.keys)
     assert fields(VehicleConfig) == names(schema.VEHICLE.keys)
     assert fields(SensorConfig) == ["name"] + names(schema.SENSOR_COMMON_KEYS) + ["params"]
@@ -196,10 +203,10 @@ def test_to_toml_is_deterministic_with_fixed_key_order(tmp_path):
     assert cfg.to_toml() == cfg.to_toml() == load_config(write(tmp_path, shuffled, "d.toml")).to_toml()
     data = cfg.to_dict()
     assert list(data) == ["filter", "process_noise", "vehicle", "sensors", "inputs", "health"]
-    assert list(data["filter"]) == ["model", "predict_step_s", "output_rate_hz", "initial"]
+    assert list(data["filter"]) == ["model", "predict_step_s", "output_rate_hz", "initial", "zupt", "failure"]
     assert list(data["sensors"]) == ["a", "b"]
     assert list(data["sensors"]["b"]) == ["type", "enabled", "gate", "gate_probability",
-                                         "sigma_min_mps", "scale_factor"]
+                                         "sigma_min_mps", "scale_factor", "zupt_speed_mps"]
     assert list(data["inputs"]["zz"]) == ["match", "time_column", "time_scale", "time_offset_s",
                                          "columns", "scale"]
     assert list(data["inputs"]["zz"]["columns"]) == ["a.v", "b.v"]
@@ -261,7 +268,15 @@ def test_later_overrides_win():
     ("sensors.g2.sigma_m=[1, 2, 3]", "--set: sensors.g2.type: missing required key"),
     ("filter.model.name=x", "--set: filter.model: cannot set filter.model.name inside string 'kelly8'"),
     ("a b=1", "--set: 'a b': not a TOML key path"),
-    ("filter.typo=1", "--set: filter.typo: unknown key (known in filter: init, initial, model, "),
+    ("filter.typo=1", "--set: filter.typo: unknown key (known in filter: control_tau_s, failure, init, initial, "
+                      "model, output_rate_hz, pitch_limit_deg, predict_step_s, zupt)"),
+    ("filter.failure.window_readings=2.5",
+     "--set: filter.failure.window_readings: expected an integer, got number 2.5"),
+    ("filter.failure.max_consecutive_gated=-1", "--set: filter.failure.max_consecutive_gated: must be >= 0, got -1"),
+    ('filter.failure.recovery="reset"',
+     "--set: filter.failure.recovery: unknown recovery 'reset' (known: inflate, reinitialise)"),
+    ("filter.pitch_limit_deg=90", "--set: filter.pitch_limit_deg: must be in (0, 90), got 90"),
+    ("sensors.encoder.zupt_speed_mps=0", "--set: sensors.encoder.zupt_speed_mps: must be > 0, got 0"),
 ])
 def test_bad_overrides_name_set_and_the_key(override, message):
     assert message in config_error(None, [override])

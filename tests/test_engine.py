@@ -34,7 +34,9 @@ def sensor_table(specs):
     return code, dim, params, angle, gate
 
 
-def run(events, specs, x0=None, P0=None, q=None, predict_step=0.1, output_step=0.1, skip=None):
+def run(events, specs, x0=None, P0=None, q=None, predict_step=0.1, output_step=0.1, skip=None, **policy):
+    """Replay ``events`` = (t, sensor index, z, sigma) with ``specs``; ``policy``: the loop's
+    optional arguments (options, sensor_measured, ...)."""
     t = np.array([e[0] for e in events], dtype=float)
     s = np.array([e[1] for e in events])
     z = np.full((len(events), 3), np.nan)
@@ -48,7 +50,7 @@ def run(events, specs, x0=None, P0=None, q=None, predict_step=0.1, output_step=0
         code, dim, params, angle, gate,
         np.zeros(N_STATES) if x0 is None else x0,
         np.eye(N_STATES) if P0 is None else P0,
-        predict_step, output_step, np.zeros(N_STATES) if q is None else q, ledger_rows(z, s, dim),
+        predict_step, output_step, np.zeros(N_STATES) if q is None else q, ledger_rows(z, s, dim), **policy,
     )
 
 
@@ -176,3 +178,54 @@ def test_event_order_is_time_then_type_priority_then_name_then_file_then_row():
     srank = rank[[0, 1, 2, 0, 2]]
     order = event_order(t, srank, np.array([0, 0, 0, 1, 1]), np.array([0, 1, 2, 0, 0]))
     assert list(order) == [3, 2, 4, 1, 0]
+
+
+def test_pitch_driven_to_90_degrees_is_clamped_and_nothing_turns_nan():
+    """AHRS pitch readings of exactly 90 deg, ungated, while driving and turning: F and the
+    Euler rates divide by cos(pitch). Clamped at 89 deg every output is finite, the clamps are
+    counted and reported; with the limit at 90 deg less a hair, P turns invalid."""
+    from kalnav_cli.replay.filter_events import filter_event_records, filter_event_warnings
+    from kalnav_cli.replay.policy import loop_options
+
+    ahrs = ("ahrs", {"sigma_deg": 0.5, "yaw_sigma_factor": 3.0}, None)
+    n = 200
+    events = [(0.1 * i, 0, [np.pi / 2], [np.radians(0.5)]) for i in range(n)]
+    x0 = np.array([0, 0, 0, 5.0, 0, 0, 0, 0.2])
+    q = np.full(N_STATES, 1e-3)
+    out = run(events, [ahrs], x0=x0, q=q, options=loop_options())
+    assert out["status"] == records.STATUS_OK
+    for name in ("state_x", "state_P", "final_x", "final_P", "ledger_predicted", "ledger_innovation", "ledger_nis"):
+        assert np.isfinite(out[name]).all(), name
+    assert np.degrees(out["state_x"][:, 4]).max() == pytest.approx(89.0)
+    assert out["pitch_clamps"] > n
+    (record,) = filter_event_records(out, ["ahrs"])
+    assert record["kind"] == "pitch_clamped" and record["clamps"] == out["pitch_clamps"]
+    assert record["t"] == 0.0 and np.degrees(record["pitch_rad"]) > 89.9
+    assert filter_event_warnings([record]) == [
+        f"pitch reached {np.degrees(record['pitch_rad']):.2f} deg at t = 0.00 s and was clamped to +-89.00 deg "
+        f"({out['pitch_clamps']} clamps in the run)"]
+    unclamped = run(events, [ahrs], x0=x0, q=q, options=loop_options(pitch_limit_deg=90.0 - 1e-6))
+    assert unclamped["status"] == records.STATUS_COVARIANCE_INVALID
+
+
+def test_event_records_survive_a_full_record_buffer(monkeypatch):
+    """Zero-velocity mode toggled by every reading (dwell 0): many more records than one call's
+    buffer holds; the loop returns early, the records are emptied and it goes on, with the same
+    result as with a large buffer."""
+    from kalnav_cli.replay import engine
+    from kalnav_cli.replay.policy import loop_options, sensor_policy
+
+    specs = [("encoder", {"sigma_min_mps": 0.02, "scale_factor": 0.01}, None)]
+    events = [(0.05 * i, 0, [0.0 if i % 2 else 1.0], [0.02]) for i in range(400)]
+    options = loop_options(zupt={"dwell_s": 0.0, "sigma_speed_mps": 0.01, "sigma_yaw_rate_degps": 0.05})
+    policy = dict(zip(("sensor_measured", "sensor_zupt_speed", "sensor_zupt_withheld"),
+                      sensor_policy(["encoder"], [0.1])))
+    large = run(events, specs, options=options, **policy)
+    monkeypatch.setattr(engine, "RECORD_CAPACITY", 4)
+    small = run(events, specs, options=options, **policy)
+    assert len(large["filter_events"]["t"]) == 399  # 200 starts, 199 ends: the run ends in zup mode
+    for name in ("t", "kind", "sensor", "event", "values"):
+        np.testing.assert_array_equal(small["filter_events"][name], large["filter_events"][name])
+    np.testing.assert_array_equal(small["state_x"], large["state_x"])
+    np.testing.assert_array_equal(small["ledger_reason"], large["ledger_reason"])
+    assert list(large["filter_events"]["kind"][:3]) == [records.ZUPT_START, records.ZUPT_END, records.ZUPT_START]

@@ -68,8 +68,10 @@ def test_absolute_is_the_configured_start_and_records_nothing(drive):
     result = replay([path], overrides=["filter.init=absolute"])
     assert "initialisation" not in result.manifest and "initialisation" not in result.summary
     assert "init" not in result.manifest["config"]["filter"]
-    # 2.2 km from the configured origin with 5 m sigma: every fix is gated
-    assert result.summary["sensors"]["gps"]["accepted"] == 0
+    # 2.2 km from the configured origin with 5 m sigma: every fix is gated (but for the failure
+    # check, which takes the lock-out for a divergence and recovers the position)
+    locked = replay([path], overrides=["filter.init=absolute", "filter.failure.enabled=false"])
+    assert locked.summary["sensors"]["gps"]["accepted"] == 0
 
 
 def test_relative_zeroes_the_position_and_its_covariance(drive):
@@ -162,8 +164,8 @@ def test_states_without_a_reading_keep_the_configured_value_and_sigma(drive):
     record = prepared.initialisation["states"]
     assert record["pitch"] == {"from": "config", "t": 0.0, "value": 0.0, "sigma": math.radians(3.0)}
     assert record["wz"] == {"from": "config", "t": 0.0, "value": 0.0, "sigma": math.radians(2.0)}
-    compass = prepared.z[prepared.order][np.asarray(prepared.sensors.names)[prepared.sensor_index[prepared.order]]
-                                         == "compass"]
+    compass = prepared.event_z[np.asarray(prepared.sensors.names)[prepared.sensor_index[prepared.order]]
+                               == "compass"]
     assert record["yaw"] == {"from": "compass", "t": 0.02, "value": compass[0, 0], "sigma": math.radians(2.0)}
     assert x0[YAW] == compass[0, 0] and P0[YAW, YAW] == math.radians(2.0) ** 2
 

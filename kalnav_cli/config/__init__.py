@@ -9,14 +9,15 @@ Standard library only (tomllib); the schema lives in :mod:`kalnav_cli.config.sch
 
 from kalnav_cli.config.load import DEFAULT_CONFIG_PATH, load_config
 from kalnav_cli.config.model import (
-    Config, FilterConfig, HealthConfig, InitialConfig, InputConfig, ProcessNoiseConfig, SensorConfig,
-    VehicleConfig,
+    Config, FailureConfig, FilterConfig, HealthConfig, InitialConfig, InputConfig, ProcessNoiseConfig, SensorConfig,
+    VehicleConfig, ZuptConfig,
 )
 from kalnav_cli.config.templates import reference_toml, starter_toml
 
 __all__ = [
     "DEFAULT_CONFIG_PATH",
     "Config",
+    "FailureConfig",
     "FilterConfig",
     "HealthConfig",
     "InitialConfig",
@@ -24,6 +25,7 @@ __all__ = [
     "ProcessNoiseConfig",
     "SensorConfig",
     "VehicleConfig",
+    "ZuptConfig",
     "load_config",
     "reference_toml",
     "starter_toml",

@@ -32,15 +32,47 @@ class InitialConfig:
 
 
 @dataclass(frozen=True)
+class ZuptConfig:
+    """``[filter.zupt]``: zero-velocity updates (SPEC 11.5); the thresholds are the speed
+    sensors' ``zupt_speed_mps``."""
+
+    enabled: bool
+    dwell_s: float
+    sigma_speed_mps: float
+    sigma_yaw_rate_degps: float
+
+
+@dataclass(frozen=True)
+class FailureConfig:
+    """``[filter.failure]``: the failure check of sensors and the filter (SPEC 11.4)."""
+
+    enabled: bool
+    max_consecutive_gated: int
+    min_gated_s: float
+    window_readings: int
+    max_gated_fraction: float
+    recovery: str
+    inflate_factor: float
+    probation_s: float
+    probation_passes: int
+
+
+@dataclass(frozen=True)
 class FilterConfig:
-    """``[filter]``: model name, nominal predict step T (s), output rate (Hz, 0 = every step) and
-    initialisation mode (``"absolute"``, ``"relative"`` or ``"first-readings"``, SPEC 11.6)."""
+    """``[filter]``: model name, nominal predict step T (s), output rate (Hz, 0 = every step),
+    initialisation mode (``"absolute"``, ``"relative"`` or ``"first-readings"``, SPEC 11.6),
+    controller-track time constant (s, 0 = none, SPEC 11.7), pitch clamp (deg), and the
+    ``initial``, ``zupt`` and ``failure`` tables."""
 
     model: str
     predict_step_s: float
     output_rate_hz: float
     init: str
+    control_tau_s: float
+    pitch_limit_deg: float
     initial: InitialConfig
+    zupt: ZuptConfig
+    failure: FailureConfig
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,8 @@ from types import MappingProxyType
 from kalnav_cli.models.registry import SENSOR_TYPES
 
 #: Value kinds of a key.
-NUMBER, VECTOR3, BOOL, STRING, CHOICE, MAPPING = "number", "vector3", "bool", "string", "choice", "mapping"
+NUMBER, INTEGER, VECTOR3, BOOL, STRING, CHOICE, MAPPING = (
+    "number", "integer", "vector3", "bool", "string", "choice", "mapping")
 
 
 class _Required:
@@ -75,7 +76,7 @@ class Key:
     name : str
         Key name as written in TOML.
     kind : str
-        One of NUMBER, VECTOR3 (array of 3 numbers), BOOL, STRING (non-empty), CHOICE (one of
+        One of NUMBER, INTEGER (a TOML integer), VECTOR3 (array of 3 numbers), BOOL, STRING (non-empty), CHOICE (one of
         ``choices``) or MAPPING (a table whose entries the validator checks itself).
     default : object
         Default value in the user's units (tuple for VECTOR3), or :data:`REQUIRED`.
@@ -137,6 +138,56 @@ FILTER = Table("filter", "The estimator and its time base.", (
         "Initialisation).",
         choices=("absolute", "relative", "first-readings"), label="initialisation mode",
         omit_at_default=True),
+    Key("control_tau_s", NUMBER, 0.0,
+        "Time constant of the smoothed position track for controllers (SPEC 11.7): the state rows "
+        "get x_ctrl, y_ctrl, z_ctrl, the position with every update's jump absorbed and let out "
+        "with this time constant; the filter state is untouched. 0: no track.", "s", ge(0),
+        omit_at_default=True),
+    Key("pitch_limit_deg", NUMBER, 89.0,
+        "|pitch| is clamped to this after every prediction and update: the Euler rates divide by "
+        "cos(pitch). Each clamp is counted and reported.", "deg", Range(0, 90, low_open=True, high_open=True),
+        omit_at_default=True),
+))
+
+FILTER_ZUPT = Table("filter.zupt", "Zero-velocity updates (SPEC 11.5; README: Zero-velocity updates). "
+                    "The speed sensors' zupt_speed_mps keys are the thresholds.", (
+    Key("enabled", BOOL, True,
+        "Enter zero-velocity mode when every speed reading stays below its sensor's zupt_speed_mps "
+        "for dwell_s, applying v = 0, wz = 0: the state is then held and encoder, Doppler and steering "
+        "readings are withheld; leave at the first faster reading."),
+    Key("dwell_s", NUMBER, 1.0, "How long the speed readings must stay below their thresholds.", "s", ge(0)),
+    Key("sigma_speed_mps", NUMBER, 0.01, "Standard deviation of the v = 0 pseudo-measurement.", "m/s", gt(0)),
+    Key("sigma_yaw_rate_degps", NUMBER, 0.05, "Standard deviation of the wz = 0 pseudo-measurement.",
+        "deg/s", gt(0)),
+))
+
+FILTER_FAILURE = Table("filter.failure", "Failing sensors and divergence (SPEC 11.4; README: Failing sensors "
+                       "and divergence).", (
+    Key("enabled", BOOL, True,
+        "Watch every sensor's gated readings: disable a sensor that keeps failing the gate while "
+        "a sensor measuring the same state passes; recover when none passes (divergence)."),
+    Key("max_consecutive_gated", INTEGER, 5,
+        "A sensor trips when this many of its readings in a row are gated, over at least min_gated_s; "
+        "0 turns this test off.", "", ge(0)),
+    Key("min_gated_s", NUMBER, 2.0,
+        "The shortest run of gated readings that trips a sensor (from the first to the last), so that "
+        "a fast sensor is not judged on a fraction of a second.", "s", ge(0)),
+    Key("window_readings", INTEGER, 50, "Number of a sensor's last readings the gated fraction is taken over.",
+        "", ge(1)),
+    Key("max_gated_fraction", NUMBER, 0.5,
+        "A sensor trips when more than this fraction of its last window_readings were gated; 1 turns "
+        "this test off.", "", Range(0, 1, low_open=True)),
+    Key("recovery", CHOICE, "inflate",
+        "What a divergence does: inflate multiplies P by inflate_factor; reinitialise gives the states "
+        "the tripped sensor measures their [filter.initial] variances (cross-covariances zero), so "
+        "that its next readings set them.", choices=("inflate", "reinitialise"), label="recovery"),
+    Key("inflate_factor", NUMBER, 10.0, "P is multiplied by this on a divergence (recovery = inflate).", "", gt(1)),
+    Key("probation_s", NUMBER, 30.0,
+        "A disabled sensor's readings are tested against the gate, not applied, from this long after it "
+        "was disabled; 0: a disabled sensor stays disabled.", "s", ge(0)),
+    Key("probation_passes", INTEGER, 10,
+        "Passes in a row (a repeat of the previous value does not count) that bring a sensor on "
+        "probation back.", "", ge(1)),
 ))
 
 FILTER_INITIAL = Table("filter.initial", "Initial state and its standard deviations (SPEC 11.6).", (
@@ -199,7 +250,7 @@ HEALTH = Table("health", "Thresholds of the health verdict in summary.json (READ
 ))
 
 #: The fixed tables, in the order they are written.
-FIXED_TABLES = (FILTER, FILTER_INITIAL, PROCESS_NOISE, VEHICLE, HEALTH)
+FIXED_TABLES = (FILTER, FILTER_INITIAL, FILTER_ZUPT, FILTER_FAILURE, PROCESS_NOISE, VEHICLE, HEALTH)
 
 #: Top-level table names, in the order they are written.
 TOP_LEVEL = ("filter", "process_noise", "vehicle", "sensors", "inputs", "health")
@@ -229,13 +280,17 @@ SENSOR_COMMON_KEYS = (
 )
 
 
-def _speed_noise(sigma_min_mps: float, scale_factor: float) -> tuple:
-    """Keys of a speed sensor whose sigma is max(sigma_min, scale_factor*|v|) (SPEC 6.1, 6.2)."""
+def _speed_noise(sigma_min_mps: float, scale_factor: float, zupt_speed_mps: float) -> tuple:
+    """Keys of a speed sensor whose sigma is max(sigma_min, scale_factor*|v|) (SPEC 6.1, 6.2),
+    with its zero-velocity threshold (SPEC 11.5)."""
     return (
         Key("sigma_min_mps", NUMBER, sigma_min_mps, "Floor of the speed standard deviation.", "m/s", gt(0)),
         Key("scale_factor", NUMBER, scale_factor,
             "Standard deviation per unit speed: sigma = max(sigma_min_mps, scale_factor*|v|).",
             "", Range(0, 1, high_open=True)),
+        Key("zupt_speed_mps", NUMBER, zupt_speed_mps,
+            "Zero-velocity threshold: a reading below this |speed| votes 'stopped' ([filter.zupt]).",
+            "m/s", gt(0)),
     )
 
 
@@ -250,8 +305,8 @@ def _position_fix(sigma_m: tuple) -> tuple:
 
 #: Type-specific keys of each sensor type, in the order they are written.
 SENSOR_PARAM_KEYS = MappingProxyType({
-    "encoder": _speed_noise(0.02, 0.01),
-    "doppler": _speed_noise(0.05, 0.02) + (
+    "encoder": _speed_noise(0.02, 0.01, 0.1),
+    "doppler": _speed_noise(0.05, 0.02, 0.2) + (
         Key("slant_deg", NUMBER, 0.0, "Beam depression angle; the reading is v*cos(slant).", "deg",
             Range(0, 85)),
     ),

@@ -11,8 +11,8 @@ from types import MappingProxyType
 
 from kalnav_cli.config import schema
 from kalnav_cli.config.model import (
-    Config, FilterConfig, HealthConfig, InitialConfig, InputConfig, ProcessNoiseConfig, SensorConfig,
-    VehicleConfig,
+    Config, FailureConfig, FilterConfig, HealthConfig, InitialConfig, InputConfig, ProcessNoiseConfig, SensorConfig,
+    VehicleConfig, ZuptConfig,
 )
 from kalnav_cli.config.toml_text import key_path
 from kalnav_cli.errors import ConfigError
@@ -101,7 +101,9 @@ class _Validator:
         sensors = self.sensors(document)
         return Config(
             source=self.source,
-            filter=FilterConfig(**values["filter"], initial=InitialConfig(**values["filter.initial"])),
+            filter=FilterConfig(**values["filter"], initial=InitialConfig(**values["filter.initial"]),
+                                zupt=ZuptConfig(**values["filter.zupt"]),
+                                failure=FailureConfig(**values["filter.failure"])),
             process_noise=ProcessNoiseConfig(**values["process_noise"]),
             vehicle=VehicleConfig(**values["vehicle"]),
             sensors=sensors,
@@ -156,6 +158,11 @@ class _Validator:
         """The checked value of one key (float for numbers, tuple of 3 floats for vectors)."""
         if key.kind == schema.NUMBER:
             return self.number(raw, parts, key.range)
+        if key.kind == schema.INTEGER:
+            if isinstance(raw, bool) or not isinstance(raw, int):
+                self.fail(parts, f"expected an integer, got {describe(raw)}")
+            self.number(raw, parts, key.range)
+            return raw
         if key.kind == schema.VECTOR3:
             if not isinstance(raw, list) or len(raw) != 3:
                 got = len(raw) if isinstance(raw, list) else describe(raw)

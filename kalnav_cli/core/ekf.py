@@ -144,7 +144,8 @@ def scalar_update(x, P, H, innovation, r_var, ph):
     """
     # S = H P H^T + R
     S = project(P, H, ph) + r_var
-    apply_update(x, P, ph, innovation, S)
+    if S > 0.0 and math.isfinite(S):  # else nothing is applied: the caller sees S and rejects the reading
+        apply_update(x, P, ph, innovation, S)
     return S
 
 
@@ -180,3 +181,20 @@ def covariance_is_valid(P):
         if not (P[i, i] >= 0.0 and math.isfinite(P[i, i])):
             return False
     return True
+
+
+@jit
+def clamp_pitch(x, limit_rad):
+    """Clamp the pitch of ``x`` to ``[-limit_rad, limit_rad]`` in place; True when it was outside.
+
+    The Euler-rate matrix and F divide by cos(pitch) (SPEC 1.3, 3.3): at +-90 deg they are
+    infinite and P turns NaN. The replay loop clamps after every prediction and update and
+    counts the clamps; P is left as it is.
+    """
+    if x[PITCH] > limit_rad:
+        x[PITCH] = limit_rad
+        return True
+    if x[PITCH] < -limit_rad:
+        x[PITCH] = -limit_rad
+        return True
+    return False

@@ -53,11 +53,20 @@ numba.config.CACHE_DIR = _cache_dir()
 def jit(func):
     """Compile ``func`` in nopython mode with caching; the plain function under NUMBA_DISABLE_JIT.
 
+    ``inline="always"``: every function is inlined into its callers at numba's level, so the
+    loop is one function with no calls carrying arrays (measured on the 1-hour bench log: the
+    loop 1.5x faster, the first-run compile about twice as long, 30 s instead of 16 s).
     ``nogil=True``: the compiled loop releases the GIL, so the output writer's thread encodes and
     writes the previous chunk meanwhile. ``error_model="numpy"``: a division by zero gives inf
-    or NaN, as in NumPy, instead of a
-    test and a raised exception around every division (measured: a predict took 1.6x as long
-    with the tests). The loop checks its results for finiteness itself (ledger reason
-    ``innovation_invalid``, the covariance check).
+    or NaN, as in NumPy, instead of a test and a raised exception around every division
+    (measured: a predict took 1.6x as long with the tests). The loop checks its results for
+    finiteness itself (ledger reason ``innovation_invalid``, the covariance check).
     """
+    return numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")(func)
+
+
+def jit_cold(func):
+    """:func:`jit` for a function the loop calls rarely (a recovery, an event record, the
+    zero-velocity pseudo-measurement): compiled on its own and called, not inlined, so that it
+    does not grow the loop's hot code. The other options are :func:`jit`'s."""
     return numba.njit(cache=True, nogil=True, error_model="numpy")(func)

@@ -187,6 +187,7 @@ def _read_file(path: Path, sensor_fields: dict, inputs, sort: bool) -> tuple:
         events = read_mapped(table, where, spec, sensor_fields)
     if table.num_columns and not table.num_rows:
         events = _with_warning(events, f"{where.path}: no data rows")
+    del table  # the readings are in ``events`` now; a long log's table is hundreds of MB
     if events.ignored:
         ignored = ", ".join(events.ignored)
         events = _with_warning(events, f"{where.path}: ignored columns: {ignored}")
@@ -240,7 +241,14 @@ def _exact_repeats(events: FileEvents) -> np.ndarray:
         return flags
     run = np.cumsum(np.r_[True, events.t[1:] != events.t[:-1]])
     run_sensor = run * (int(events.sensor.max()) + 1) + events.sensor
-    candidates = np.flatnonzero(pd.Series(run_sensor).duplicated(keep=False).to_numpy())
+    # events whose (time run, sensor) key occurs more than once: neighbours after a stable sort
+    # of the keys (a sort, not a hash table: a long log's keys would need hundreds of MB)
+    by_key = np.argsort(run_sensor, kind="stable")
+    same = run_sensor[by_key[1:]] == run_sensor[by_key[:-1]]
+    shared = np.zeros(len(by_key), bool)
+    shared[1:] |= same
+    shared[:-1] |= same
+    candidates = np.sort(by_key[shared])
     if candidates.size:
         key = {"run_sensor": run_sensor[candidates]}
         for k in range(MAX_FIELDS):
@@ -251,8 +259,12 @@ def _exact_repeats(events: FileEvents) -> np.ndarray:
 
 
 def _joined(arrays: list, dtype, width: int = 0) -> np.ndarray:
-    """Concatenate per-file arrays (1-D, or 2-D of ``width`` columns) into a read-only array."""
-    empty = np.zeros((0, width) if width else 0, dtype)
-    joined = np.concatenate([empty, *arrays]).astype(dtype, copy=False)
+    """Concatenate per-file arrays (1-D, or 2-D of ``width`` columns) into a read-only array
+    (one file's array is taken as it is, not copied: a long log's readings are held once)."""
+    if len(arrays) == 1:
+        joined = np.asarray(arrays[0]).astype(dtype, copy=False)
+    else:
+        empty = np.zeros((0, width) if width else 0, dtype)
+        joined = np.concatenate([empty, *arrays]).astype(dtype, copy=False)
     joined.setflags(write=False)
     return joined

@@ -18,6 +18,11 @@ import pyarrow.parquet as pq
 
 from kalnav_cli.errors import LogFormatError
 
+# Arrow allocates from the C library's heap, as NumPy does, so that memory an input table frees
+# is reused by the arrays made from it (Arrow's own pool keeps it: a 10-hour log then peaked
+# about 200 MB higher).
+pa.set_memory_pool(pa.system_memory_pool())
+
 #: Input format of each supported file extension (compared in lower case).
 FORMATS = {".csv": "csv", ".parquet": "parquet", ".pq": "parquet"}
 

@@ -7,6 +7,13 @@ components as sequential scalar updates. A reading is gated as a whole on its jo
 ``nu^T S^-1 nu`` against ``chi2_inv(p, m)`` (SPEC 11.4); the joint NIS is accumulated from the
 sequential innovations, which is exact for linear models (SPEC 11.1).
 
+Around that, as the options vector says (:mod:`kalnav_cli.replay.policy`): zero-velocity mode
+(:mod:`kalnav_cli.replay.zupt`, SPEC 11.5), the failure check of sensors and the filter
+(:mod:`kalnav_cli.replay.supervision`, SPEC 11.4), the controller track (SPEC 11.7) and the
+pitch clamp. What they do is written into the ledger (reasons ``zupt``, ``sensor_failed``), the
+state rows (``zupt``, the controller track) and the loop's event records
+(:mod:`kalnav_cli.replay.filter_events`).
+
 The loop is compiled as a whole (:mod:`kalnav_cli.core.jit`): :func:`replay_events` works on a
 chunk of events with the filter's state carried between chunks. :func:`run_filter` hands each
 chunk's state rows and ledger rows to a sink as they are made (so a long log's outputs can be
@@ -18,11 +25,24 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
-from kalnav_cli.core.ekf import apply_update, covariance_is_valid, predict, predict_work, project, scalar_update
-from kalnav_cli.core.jit import jit
-from kalnav_cli.core.state import N_STATES
+from kalnav_cli.core.ekf import (
+    apply_update, clamp_pitch, covariance_is_valid, predict, predict_work, project, scalar_update,
+)
+from kalnav_cli.core.jit import jit, jit_cold
+from kalnav_cli.core.state import N_STATES, PITCH
+from kalnav_cli.core.zupt import zero_velocity_update
 from kalnav_cli.models.dispatch import measure, usable
 from kalnav_cli.replay import records
+from kalnav_cli.replay.policy import (
+    CONTROL_TAU_S, FAIL_ON, FAIL_PROBATION_S, FAIL_WINDOW, PITCH_LIMIT_RAD, ZUPT_DWELL_S, ZUPT_ON, ZUPT_VAR_V,
+    ZUPT_VAR_WZ, loop_options,
+)
+from kalnav_cli.replay.supervision import (
+    F_FAILED_AT, FAILED, G_PASSES, G_STATUS, N_GUARD_F, N_GUARD_I, N_RECORD_F, N_RECORD_I, R_CAUSE, R_EVENT,
+    R_KIND, R_OTHER, R_SENSOR, R_T, add_record, handle_trip, matching_factor, note_outcome, note_output,
+    probation_passed,
+)
+from kalnav_cli.replay.zupt import N_ZUPT, Z_LAST_VOTE, Z_ON, Z_QUIET_SINCE, ZUPT_ENTERED, zupt_vote
 
 #: Spans shorter than this are not propagated (1 ns: readings that fall on an output time but
 #: for floating-point rounding of ``t0 + k * step``); the clock still moves to the target.
@@ -31,47 +51,107 @@ NEGLIGIBLE_SPAN_S = 1e-9
 #: Events per compiled call (progress is reported between calls).
 CHUNK_EVENTS = 50_000
 
+#: Rows of the event-record buffer; a call returns early to have it emptied when it is nearly
+#: full (one event writes at most :data:`MAX_RECORDS_PER_EVENT`).
+RECORD_CAPACITY = 256
+MAX_RECORDS_PER_EVENT = 3
+
 # Slots of the integer carry vector: next output row and ledger row (run-wide), the first of
-# each held in the current chunk's buffers, the status and the event of a failure.
-_K_OUT, _ROW, _K_BASE, _ROW_BASE, _STATUS, _STATUS_EVENT = range(6)
+# each held in the current chunk's buffers, the status and the event of a failure, the number
+# of pitch clamps, the event records in the buffer, the event to resume from.
+_K_OUT, _ROW, _K_BASE, _ROW_BASE, _STATUS, _STATUS_EVENT, _CLAMPS, _N_REC, _RESUME = range(9)
+
+# Slots of the float ``mode`` vector: time and pitch of the first clamp, the controller
+# track's offset (3) and the time it was last brought up to date.
+_M_CLAMP_T, _M_CLAMP_PITCH, _M_CTRL_T, _M_CTRL = range(4)
+_N_MODE = _M_CTRL + 3
 
 #: Number of covariance entries recorded per output row (the upper triangle of P, row-major).
 N_COVARIANCE = N_STATES * (N_STATES + 1) // 2
 
 
+@jit_cold
+def _note_clamp(x, limit_rad, t, carry, mode):
+    """Clamp the pitch (:func:`~kalnav_cli.core.ekf.clamp_pitch`), counting clamps and keeping
+    the time and pitch of the first."""
+    pitch = x[PITCH]
+    if clamp_pitch(x, limit_rad):
+        if carry[_CLAMPS] == 0:
+            mode[_M_CLAMP_T] = t
+            mode[_M_CLAMP_PITCH] = pitch
+        carry[_CLAMPS] += 1
+
+
 @jit
-def predict_to(x, P, t, target, predict_step_s, q_body, work):
+def predict_to(x, P, t, target, predict_step_s, q_body, work, hold, pitch_limit_rad, carry, mode):
     """Predict in place from time ``t`` to ``target`` in equal sub-steps no longer than the
     predict step; returns the new time (``t`` when ``target <= t``: only forward).
-    ``work`` is the scratch space of :func:`~kalnav_cli.core.ekf.predict`."""
+    ``work`` is the scratch space of :func:`~kalnav_cli.core.ekf.predict`. With ``hold`` (zup
+    mode) the state and P are held and only the time moves. Pitch is clamped after each step."""
     span = target - t
     if span <= 0.0:
         return t
-    if span < NEGLIGIBLE_SPAN_S:
+    if span < NEGLIGIBLE_SPAN_S or hold:
         return target  # time stamps equal but for rounding (a reading on an output time)
     n_steps = max(1, int(math.ceil(span / predict_step_s - 1e-9)))
     dt = span / n_steps
-    for _ in range(n_steps):
+    for k in range(n_steps):
         predict(x, P, dt, q_body, work)
+        if abs(x[PITCH]) > pitch_limit_rad:
+            _note_clamp(x, pitch_limit_rad, t + (k + 1) * dt, carry, mode)
     return target
 
 
 @jit
+def _leaves_zupt(e, event_sensor, event_z, event_skip, sensor_zupt_speed, guard_i, fail_on):
+    """Whether event ``e``, in zup mode, is a speed reading that leaves it (:func:`zupt_vote`'s
+    rule, known before the prediction to the reading)."""
+    s = event_sensor[e]
+    return (event_skip[e] == 0 and not (fail_on and guard_i[s, G_STATUS] == FAILED)
+            and math.isfinite(event_z[e, 0]) and abs(event_z[e, 0]) >= sensor_zupt_speed[s])
+
+
+@jit
+def _updated(x, bx, by, bz, t, tau_s, pitch_limit_rad, carry, mode):
+    """After an update was applied: clamp the pitch, and move the controller track's offset by
+    the position jump from ``(bx, by, bz)`` (SPEC 11.7)."""
+    if abs(x[PITCH]) > pitch_limit_rad:
+        _note_clamp(x, pitch_limit_rad, t, carry, mode)
+    if tau_s > 0.0:
+        _control_jump(x, bx, by, bz, t, tau_s, mode)
+
+
+@jit_cold
+def _control_jump(x, bx, by, bz, t, tau_s, mode):
+    """``delta = delta exp(-(t - t_delta) / tau) + (r_after - r_before)``; ``t_delta = t``."""
+    decay = math.exp(-(t - mode[_M_CTRL_T]) / tau_s)
+    mode[_M_CTRL] = mode[_M_CTRL] * decay + (x[0] - bx)
+    mode[_M_CTRL + 1] = mode[_M_CTRL + 1] * decay + (x[1] - by)
+    mode[_M_CTRL + 2] = mode[_M_CTRL + 2] * decay + (x[2] - bz)
+    mode[_M_CTRL_T] = t
+
+
+@jit
 def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
-                         state_t, state_x, state_P):
+                         state_t, state_x, state_P, state_zupt, state_ctrl, zupt, mode, options):
     """Predict through and record every output time before ``t_limit`` (or at it, if inclusive).
 
     Rows go into the chunk's buffers at ``k - carry[_K_BASE]``; ``state_P`` gets the upper
     triangle of P (:data:`N_COVARIANCE` entries, row-major, the order of
-    :data:`~kalnav_cli.core.state.UPPER_TRIANGLE`). Stops when the buffers are full.
+    :data:`~kalnav_cli.core.state.UPPER_TRIANGLE`), ``state_zupt`` whether the filter is in zup
+    mode and, when the controller track is on, ``state_ctrl`` its position
+    ``r - delta exp(-(t - t_delta) / tau)``. Stops when the buffers are full.
     """
     k = carry[_K_OUT]
     base = carry[_K_BASE]
+    first = k
+    hold = zupt[Z_ON] == 1.0
     while k - base < state_t.shape[0]:
         t_out = t0 + k * output_step_s
         if t_out > t_limit or (t_out == t_limit and not inclusive):
             break
-        clock[0] = predict_to(x, P, clock[0], t_out, predict_step_s, q_body, work)
+        clock[0] = predict_to(x, P, clock[0], t_out, predict_step_s, q_body, work, hold, options[PITCH_LIMIT_RAD],
+                              carry, mode)
         r = k - base
         state_t[r] = t_out
         m = 0
@@ -82,6 +162,14 @@ def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step
                 m += 1
         k += 1
     carry[_K_OUT] = k
+    # no update happens on the way: the mode and the controller offset hold for these rows
+    tau_s = options[CONTROL_TAU_S]
+    for r in range(first - base, k - base):
+        state_zupt[r] = hold
+        if tau_s > 0.0:
+            decay = math.exp(-(state_t[r] - mode[_M_CTRL_T]) / tau_s)
+            for i in range(3):
+                state_ctrl[r, i] = state_x[r, i] - mode[_M_CTRL + i] * decay
 
 
 @jit
@@ -93,13 +181,18 @@ def replay_events(
     x, P, clock, carry,
     state_t, state_x, state_P,
     led_event, led_comp, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted, led_reason,
+    sensor_measured, sensor_zupt_speed, sensor_zupt_withheld, options, reset_variance,
+    state_zupt, state_ctrl, zupt, mode, guard_i, guard_f, ring_t, ring_gated, rec_i, rec_f,
 ):
-    """Replay events ``begin:end``; the filter state is carried in ``x``, ``P``, ``clock`` and ``carry``.
+    """Replay events ``begin:end``; the filter state is carried in ``x``, ``P``, ``clock``,
+    ``carry``, ``zupt``, ``mode`` and the failure check's arrays.
 
     ``clock = [t, t0]`` (current filter time, first event time); ``carry`` holds the next
     output and ledger rows, the first of each in this chunk's buffers, the status and the event
-    of a failure. The chunk's output and ledger buffers are filled in place; see
-    :func:`run_filter` for their meaning.
+    of a failure, the pitch clamps, the records in ``rec_i``/``rec_f`` and, when the call
+    returned early to have the records emptied, the event to resume from (else ``end``). The
+    chunk's output and ledger buffers are filled in place; see :func:`run_filter` for their
+    meaning.
     """
     t0 = clock[1]
     work = predict_work()
@@ -110,16 +203,32 @@ def replay_events(
     comps = np.empty(3, dtype=np.int64)
     nu_prior = np.empty(3)
     s_prior = np.empty(3)
+    r_var = np.empty(3)
+    zupt_on = options[ZUPT_ON] > 0.0
+    fail_on = options[FAIL_ON] > 0.0
+    tau_s = options[CONTROL_TAU_S]
+    limit = options[PITCH_LIMIT_RAD]
     row = carry[_ROW] - carry[_ROW_BASE]  # into this chunk's ledger buffers
+    carry[_RESUME] = end
     for e in range(begin, end):
+        if carry[_N_REC] + MAX_RECORDS_PER_EVENT > rec_i.shape[0]:
+            carry[_RESUME] = e
+            break
         t_e = event_t[e]
+        hold = zupt[Z_ON] == 1.0
+        t_from = clock[0]
+        if hold and _leaves_zupt(e, event_sensor, event_z, event_skip, sensor_zupt_speed, guard_i, fail_on):
+            # the car moved off after the last quiet reading: the span since then, held so far,
+            # is propagated (with v and wz about 0 that adds its Q to P)
+            hold = False
+            t_from = zupt[Z_LAST_VOTE]
         # Every output time strictly before this event (ties are recorded after the readings).
         # (checked here first: a call with this many arrays costs more than the check)
         if carry[_K_OUT] - carry[_K_BASE] < state_t.shape[0] and t0 + carry[_K_OUT] * output_step_s < t_e:
             record_outputs_until(t_e, False, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
-                                 state_t, state_x, state_P)
-        if t_e - clock[0] >= NEGLIGIBLE_SPAN_S:
-            clock[0] = predict_to(x, P, clock[0], t_e, predict_step_s, q_body, work)
+                                 state_t, state_x, state_P, state_zupt, state_ctrl, zupt, mode, options)
+        if t_e - t_from >= NEGLIGIBLE_SPAN_S:
+            clock[0] = predict_to(x, P, t_from, t_e, predict_step_s, q_body, work, hold, limit, carry, mode)
         else:
             clock[0] = max(clock[0], t_e)
 
@@ -127,6 +236,20 @@ def replay_events(
         code = sensor_code[s]
         dim = sensor_dim[s]
         params = sensor_params[s]
+        live = event_skip[e] == 0
+        failed = fail_on and guard_i[s, G_STATUS] == FAILED
+        if (zupt_on and live and not failed and not math.isnan(sensor_zupt_speed[s])
+                and math.isfinite(event_z[e, 0])):
+            if zupt_vote(zupt, abs(event_z[e, 0]), sensor_zupt_speed[s], t_e, s, e, options[ZUPT_DWELL_S],
+                         rec_i, rec_f, carry, _N_REC) == ZUPT_ENTERED:
+                bx, by, bz = x[0], x[1], x[2]
+                zero_velocity_update(x, P, options[ZUPT_VAR_V], options[ZUPT_VAR_WZ], H, ph)
+                _updated(x, bx, by, bz, t_e, tau_s, limit, carry, mode)
+                if not covariance_is_valid(P):
+                    carry[_STATUS] = records.STATUS_COVARIANCE_INVALID
+                    carry[_STATUS_EVENT] = e
+                    break
+        hold = zupt[Z_ON] == 1.0
 
         n_present = 0
         for c in range(dim):
@@ -140,6 +263,12 @@ def replay_events(
                 row += 1
             continue
 
+        # a failed sensor on probation: its readings are tested against the gate, not applied
+        testing = failed and options[FAIL_PROBATION_S] > 0.0 and t_e - guard_f[s, F_FAILED_AT] >= options[
+            FAIL_PROBATION_S]
+        if fail_on and live:
+            note_output(guard_i, guard_f, s, event_z[e], t_e)
+
         # Components that can be used; the rest get their reason now. The ledger shows the
         # marginal prior innovation of each component and its sigma.
         first_row = row
@@ -151,6 +280,10 @@ def replay_events(
             reason = event_skip[e]
             if reason == 0 and not (math.isfinite(z_c) and math.isfinite(event_sigma[e, c])):
                 reason = records.NOT_FINITE
+            if reason == 0 and failed and not testing:
+                reason = records.SENSOR_FAILED
+            if reason == 0 and hold and not failed and sensor_zupt_withheld[s]:
+                reason = records.ZUPT
             if reason == 0 and not usable(code, x, params):
                 reason = records.LOW_SPEED
             led_event[row] = e
@@ -183,8 +316,10 @@ def replay_events(
             valid = S > 0.0 and math.isfinite(S) and math.isfinite(nu)
             nis = nu * nu / S if valid else np.nan
             accepted = valid and nis <= sensor_gate[s, 1]
-            if accepted:
+            if accepted and not failed:
+                bx, by, bz = x[0], x[1], x[2]
                 apply_update(x, P, ph, nu, S)
+                _updated(x, bx, by, bz, t_e, tau_s, limit, carry, mode)
         else:
             # Sequential scalar updates on a working copy; the reading is kept or gated as a whole.
             x_w[:] = x
@@ -202,9 +337,11 @@ def replay_events(
                 # joint NIS = sum of sequential nu_i^2 / S_i
                 nis += nu * nu / S
             accepted = valid and nis <= sensor_gate[s, n_valid]
-            if accepted:
+            if accepted and not failed:
+                bx, by, bz = x[0], x[1], x[2]
                 x[:] = x_w
                 P[:] = P_w
+                _updated(x, bx, by, bz, t_e, tau_s, limit, carry, mode)
         gate = sensor_gate[s, n_valid]
         for r in range(first_row, row):
             if led_reason[r] != 0:
@@ -212,12 +349,27 @@ def replay_events(
             led_nis[r] = nis if valid else np.nan
             led_dof[r] = n_valid
             led_gate[r] = gate
-            led_accepted[r] = accepted
+            led_accepted[r] = accepted and not failed
             if not valid:
                 led_reason[r] = records.INVALID
+            elif failed:
+                led_reason[r] = records.SENSOR_FAILED
             elif not accepted:
                 led_reason[r] = records.GATED
-        if accepted and not covariance_is_valid(P):
+        if fail_on and valid:
+            if not failed:
+                cause = note_outcome(guard_i, guard_f, ring_t, ring_gated, s, t_e, not accepted, nis, options)
+                if cause != 0:
+                    for i in range(n_valid):
+                        r_var[i] = event_sigma[e, comps[i]] ** 2
+                    handle_trip(cause, s, e, t_e, matching_factor(nu_prior, s_prior, r_var, n_valid), guard_i,
+                                guard_f, ring_t, sensor_measured, P, options, reset_variance, rec_i, rec_f, carry,
+                                _N_REC)
+            elif testing and probation_passed(guard_i, s, accepted, options):
+                add_record(rec_i, rec_f, carry, _N_REC, records.SENSOR_REENABLED, s, -1, e, 0, t_e,
+                           float(guard_i[s, G_PASSES]), guard_f[s, F_FAILED_AT], math.nan, math.nan, math.nan,
+                           math.nan)
+        if accepted and not failed and not covariance_is_valid(P):
             carry[_STATUS] = records.STATUS_COVARIANCE_INVALID
             carry[_STATUS_EVENT] = e
             break
@@ -227,7 +379,9 @@ def replay_events(
 def run_filter(
     event_t, event_sensor, event_z, event_sigma, event_skip,
     sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
-    x0, P0, predict_step_s, output_step_s, q_body, event_rows, progress=None, sink=None,
+    x0, P0, predict_step_s, output_step_s, q_body, event_rows,
+    sensor_measured=None, sensor_zupt_speed=None, sensor_zupt_withheld=None, options=None, reset_variance=None,
+    progress=None, sink=None,
 ):
     """Replay sorted events through the filter.
 
@@ -263,36 +417,70 @@ def run_filter(
     event_rows : numpy.ndarray of int, shape (n,)
         Ledger rows of each event (one per component present; a reading with no component
         present takes one row per field of its type): :func:`ledger_rows`.
+    sensor_measured, sensor_zupt_speed, sensor_zupt_withheld : numpy.ndarray, optional
+        The states each sensor measures, shape (n_sensors, 8), its zero-velocity threshold
+        (m/s, NaN: no vote) and whether zup mode withholds it, shape (n_sensors,)
+        (:func:`~kalnav_cli.replay.policy.sensor_policy`); default: no peers, no votes.
+    options : numpy.ndarray, shape (N_OPTIONS,), optional
+        :func:`~kalnav_cli.replay.policy.loop_options`; default: zup mode, the failure check and
+        the controller track off, pitch clamped at 89 deg.
+    reset_variance : numpy.ndarray, shape (8,), optional
+        Variances a ``reinitialise`` recovery gives the states it resets; default diag(P0).
     progress : callable, optional
         Called with the fraction of events done, between chunks of :data:`CHUNK_EVENTS`.
     sink : callable, optional
         Called after each chunk as ``sink(states, ledger)`` with that chunk's new rows:
-        ``states`` = ``{"t": (k,), "x": (k, 8), "P": (k, 36)}`` (P's upper triangle,
-        :data:`~kalnav_cli.core.state.UPPER_TRIANGLE` order) and ``ledger`` = the ledger
-        columns below, each ``(m,)``. The arrays are reused for the next chunk: copy what is
-        kept. Without a sink the rows are gathered and returned.
+        ``states`` = ``{"t": (k,), "x": (k, 8), "P": (k, 36), "zupt": (k,) bool}`` (P's upper
+        triangle, :data:`~kalnav_cli.core.state.UPPER_TRIANGLE` order; whether the filter was
+        in zup mode), with ``"ctrl": (k, 3)`` (controller track x, y, z) when it is on, and
+        ``ledger`` = the ledger columns below, each ``(m,)``. The arrays are reused for the next
+        chunk: copy what is kept. Without a sink the rows are gathered and returned.
 
     Returns
     -------
     dict
-        ``final_t``, ``final_x``, ``final_P`` after the last event and ``status``/
+        ``final_t``, ``final_x``, ``final_P`` after the last event, ``status``/
         ``status_event`` (:data:`~kalnav_cli.replay.records.STATUS_OK` or the event where P
-        became invalid); without a sink also ``state_t (k,)``, ``state_x (k, 8)``,
-        ``state_P (k, 36)`` at the output times and the ledger columns ``ledger_event,
+        became invalid), ``filter_events`` (the loop's event records, columns ``t, kind,
+        sensor, other, event, cause`` (m,) and ``values`` (m, 6), in time order:
+        :mod:`kalnav_cli.replay.filter_events`), ``pitch_clamps``, ``sensor_failed``
+        (bool per sensor: disabled by the failure check at the end), and the ``options`` and
+        ``sensor_measured`` the run was made with; without a sink also
+        ``state_t (k,)``, ``state_x (k, 8)``, ``state_P (k, 36)``, ``state_zupt (k,)`` (and
+        ``state_ctrl (k, 3)``) at the output times and the ledger columns ``ledger_event,
         ledger_component, ledger_predicted, ledger_innovation, ledger_innovation_sigma,
         ledger_nis, ledger_dof, ledger_gate, ledger_accepted, ledger_reason``.
     """
     n_events = event_t.shape[0]
+    n_sensors = sensor_code.shape[0]
     t0 = float(event_t[0])
     t_end = float(event_t[-1])
     n_out = int(math.floor((t_end - t0) / output_step_s + 1e-9)) + 1
+    options = loop_options() if options is None else np.asarray(options, dtype=float)
+    if sensor_measured is None:
+        sensor_measured = np.zeros((n_sensors, N_STATES), dtype=bool)
+    if sensor_zupt_speed is None:
+        sensor_zupt_speed = np.full(n_sensors, np.nan)
+    if sensor_zupt_withheld is None:
+        sensor_zupt_withheld = np.zeros(n_sensors, dtype=bool)
+    reset_variance = np.diag(P0).astype(float) if reset_variance is None else np.asarray(reset_variance, float)
+    control = options[CONTROL_TAU_S] > 0.0
     gathered = _Gatherer() if sink is None else None
     sink = gathered if sink is None else sink
     x = np.array(x0, dtype=float)
     P = np.array(P0, dtype=float)
     clock = np.array([t0, t0])
-    carry = np.zeros(6, dtype=np.int64)
+    carry = np.zeros(9, dtype=np.int64)
     carry[_STATUS], carry[_STATUS_EVENT] = records.STATUS_OK, -1
+    zupt = np.zeros(N_ZUPT)
+    zupt[Z_QUIET_SINCE] = np.nan
+    mode = np.zeros(_N_MODE)
+    mode[_M_CTRL_T] = t0
+    window = int(options[FAIL_WINDOW])
+    guard = (np.zeros((n_sensors, N_GUARD_I), dtype=np.int64), np.full((n_sensors, N_GUARD_F), np.nan),
+             np.zeros((n_sensors, window)), np.zeros((n_sensors, window), dtype=bool))
+    log = _EventLog()
+    loop_tail = (sensor_measured, sensor_zupt_speed, sensor_zupt_withheld, options, reset_variance)
     q_body = np.asarray(q_body, dtype=float)
     row_end = np.cumsum(event_rows)
     buffers = _ChunkBuffers()
@@ -303,25 +491,34 @@ def run_filter(
         out_rows = _outputs_before(float(event_t[end - 1]), int(carry[_K_OUT]), n_out, t0, output_step_s)
         states, ledger = buffers.get(out_rows, int(row_end[end - 1] - carry[_ROW]))
         carry[_K_BASE], carry[_ROW_BASE] = carry[_K_OUT], carry[_ROW]
-        replay_events(
-            begin, end,
-            event_t, event_sensor, event_z, event_sigma, event_skip,
-            sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
-            predict_step_s, output_step_s, q_body,
-            x, P, clock, carry, states["t"], states["x"], states["P"], *ledger.values(),
-        )
-        _hand_over(sink, states, ledger, carry)
+        carry[_RESUME] = begin
+        while carry[_RESUME] < end and carry[_STATUS] == records.STATUS_OK:
+            replay_events(
+                int(carry[_RESUME]), end,
+                event_t, event_sensor, event_z, event_sigma, event_skip,
+                sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
+                predict_step_s, output_step_s, q_body,
+                x, P, clock, carry, states["t"], states["x"], states["P"], *ledger.values(), *loop_tail,
+                states["zupt"], states["ctrl"], zupt, mode, *guard, log.rec_i, log.rec_f,
+            )
+            log.drain(carry)
+        _hand_over(sink, states, ledger, carry, control)
         if carry[_STATUS] != records.STATUS_OK:
             break
     else:
         states, ledger = buffers.get(n_out - carry[_K_OUT], 0)
         carry[_K_BASE], carry[_ROW_BASE] = carry[_K_OUT], carry[_ROW]
         record_outputs_until(t_end, True, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
-                             predict_work(), states["t"], states["x"], states["P"])
-        _hand_over(sink, states, ledger, carry)
+                             predict_work(), states["t"], states["x"], states["P"], states["zupt"], states["ctrl"],
+                             zupt, mode, options)
+        _hand_over(sink, states, ledger, carry, control)
+    if carry[_CLAMPS] > 0:
+        log.add(records.PITCH_CLAMPED, -1, mode[_M_CLAMP_T], carry[_CLAMPS], mode[_M_CLAMP_PITCH],
+                options[PITCH_LIMIT_RAD])
     out = gathered.result() if gathered is not None else {}
     out.update(final_t=float(clock[0]), final_x=x, final_P=P, status=int(carry[_STATUS]),
-               status_event=int(carry[_STATUS_EVENT]))
+               status_event=int(carry[_STATUS_EVENT]), filter_events=log.result(), pitch_clamps=int(carry[_CLAMPS]),
+               sensor_failed=guard[0][:, G_STATUS] == FAILED, options=options, sensor_measured=sensor_measured)
     return out
 
 
@@ -369,15 +566,18 @@ class _ChunkBuffers:
     """Output and ledger buffers of one chunk, grown when a chunk needs more and reused after."""
 
     def __init__(self):
-        self.states = {"t": np.empty(0), "x": np.empty((0, N_STATES)), "P": np.empty((0, N_COVARIANCE))}
+        self.states = _state_buffers(0)
         self.ledger = {name: np.empty(0, dtype=np.asarray(fill).dtype) for name, fill in LEDGER_COLUMNS.items()}
 
     def get(self, n_states, n_ledger):
+        """Buffers of ``n_states`` state rows and ``n_ledger`` ledger rows (ledger filled with
+        :data:`LEDGER_COLUMNS`' values). A buffer grows to at least twice its size, so that
+        chunks of slowly growing needs reuse memory instead of touching fresh pages."""
         if self.states["t"].shape[0] < n_states:
-            self.states = {"t": np.empty(n_states), "x": np.empty((n_states, N_STATES)),
-                           "P": np.empty((n_states, N_COVARIANCE))}
+            self.states = _state_buffers(max(n_states, 2 * self.states["t"].shape[0]))
         if self.ledger["ledger_event"].shape[0] < n_ledger:
-            self.ledger = {name: np.empty(n_ledger, dtype=column.dtype) for name, column in self.ledger.items()}
+            size = max(n_ledger, 2 * self.ledger["ledger_event"].shape[0])
+            self.ledger = {name: np.empty(size, dtype=column.dtype) for name, column in self.ledger.items()}
         states = {name: column[:n_states] for name, column in self.states.items()}
         ledger = {name: column[:n_ledger] for name, column in self.ledger.items()}
         for name, column in ledger.items():
@@ -385,11 +585,19 @@ class _ChunkBuffers:
         return states, ledger
 
 
-def _hand_over(sink, states, ledger, carry):
-    """Give the sink the rows the chunk filled (the buffers hold the chunk's rows from the start)."""
+def _state_buffers(size):
+    """Empty state-row buffers of ``size`` rows (the controller track's is filled only when on)."""
+    return {"t": np.empty(size), "x": np.empty((size, N_STATES)), "P": np.empty((size, N_COVARIANCE)),
+            "zupt": np.empty(size, dtype=bool), "ctrl": np.empty((size, 3))}
+
+
+def _hand_over(sink, states, ledger, carry, control):
+    """Give the sink the rows the chunk filled (the buffers hold the chunk's rows from the
+    start); the controller track only when it is on."""
     k = int(carry[_K_OUT] - carry[_K_BASE])
     m = int(carry[_ROW] - carry[_ROW_BASE])
-    sink({name: column[:k] for name, column in states.items()}, {name: column[:m] for name, column in ledger.items()})
+    rows = {name: column[:k] for name, column in states.items() if control or name != "ctrl"}
+    sink(rows, {name: column[:m] for name, column in ledger.items()})
 
 
 class _Gatherer:
@@ -403,6 +611,40 @@ class _Gatherer:
         self.ledger.append({name: column.copy() for name, column in ledger.items()})
 
     def result(self):
-        out = {f"state_{name}": np.concatenate([chunk[name] for chunk in self.states]) for name in ("t", "x", "P")}
+        out = {f"state_{name}": np.concatenate([chunk[name] for chunk in self.states]) for name in self.states[0]}
         out.update({name: np.concatenate([chunk[name] for chunk in self.ledger]) for name in LEDGER_COLUMNS})
         return out
+
+
+class _EventLog:
+    """The loop's event records: the buffers the loop writes into, emptied after every call."""
+
+    def __init__(self):
+        self.rec_i = np.zeros((RECORD_CAPACITY, N_RECORD_I), dtype=np.int64)
+        self.rec_f = np.zeros((RECORD_CAPACITY, N_RECORD_F))
+        self.rows_i, self.rows_f = [], []
+
+    def drain(self, carry):
+        """Keep the records of the last call and empty the buffers."""
+        n = int(carry[_N_REC])
+        self.rows_i.append(self.rec_i[:n].copy())
+        self.rows_f.append(self.rec_f[:n].copy())
+        carry[_N_REC] = 0
+
+    def add(self, kind, sensor, t, *values):
+        """One record made outside the loop (no event, no other sensor, no cause)."""
+        row_i = np.array([[kind, sensor, -1, -1, 0]], dtype=np.int64)
+        row_f = np.full((1, N_RECORD_F), np.nan)
+        row_f[0, R_T] = t
+        row_f[0, 1:1 + len(values)] = values
+        self.rows_i.append(row_i)
+        self.rows_f.append(row_f)
+
+    def result(self):
+        """The records as columns, in time order (stable: the loop's order within a time)."""
+        rec_i = np.concatenate(self.rows_i + [np.zeros((0, N_RECORD_I), dtype=np.int64)])
+        rec_f = np.concatenate(self.rows_f + [np.zeros((0, N_RECORD_F))])
+        order = np.argsort(rec_f[:, R_T], kind="stable")
+        rec_i, rec_f = rec_i[order], rec_f[order]
+        return {"t": rec_f[:, R_T], "kind": rec_i[:, R_KIND], "sensor": rec_i[:, R_SENSOR], "other": rec_i[:, R_OTHER],
+                "event": rec_i[:, R_EVENT], "cause": rec_i[:, R_CAUSE], "values": rec_f[:, 1:]}

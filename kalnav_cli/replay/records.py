@@ -14,6 +14,8 @@ DUPLICATE = 6     # exact repeat of an earlier row of the same file
 INVALID = 7       # the innovation or its variance came out non-finite or non-positive
 WITHHELD = 8      # withheld by a what-if alteration of the run (--drop, --only, --outage, --decimate)
 INITIALISATION = 9  # consumed by filter.init = "first-readings": it set initial states, not applied again
+ZUPT = 10         # withheld in zero-velocity mode: encoder, Doppler and steering while stopped (SPEC 11.5)
+SENSOR_FAILED = 11  # the failure check disabled the sensor (SPEC 11.4); on probation it is tested, not applied
 
 #: Name of each reason code, as written in ``residuals.reason``.
 REASON_NAMES = (
@@ -27,8 +29,26 @@ REASON_NAMES = (
     "innovation_invalid",
     "withheld",
     "initialisation",
+    "zupt",
+    "sensor_failed",
 )
 
 #: Loop status codes.
 STATUS_OK = 0
 STATUS_COVARIANCE_INVALID = 1
+
+#: Kinds of the loop's filter events; :mod:`kalnav_cli.replay.filter_events` says what each
+#: carries and turns them into records.
+ZUPT_START, ZUPT_END, SENSOR_DISABLED, SENSOR_REENABLED, DIVERGENCE, PITCH_CLAMPED = range(6)
+
+#: Name of each event kind, as written in the ``filter_events`` records.
+EVENT_NAMES = ("zupt_start", "zupt_end", "sensor_failed", "sensor_reenabled", "divergence", "pitch_clamped")
+
+#: What the failure check saw (the ``cause`` of a ``sensor_failed`` or ``divergence`` event).
+CAUSE_CONSECUTIVE = 1  # max_consecutive_gated readings in a row were gated
+CAUSE_FRACTION = 2     # more than max_gated_fraction of the last window_readings were gated
+CAUSE_FROZEN = 3       # the sensor's output was frozen while a sensor measuring the same state was gated
+
+#: Name of each cause (index = code; 0 = none).
+CAUSE_NAMES = ("", "consecutive_gated", "gated_fraction", "frozen_output")
+

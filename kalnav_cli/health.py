@@ -5,7 +5,7 @@ residual ledger, and returns the ``health`` entry of ``summary.json``::
 
     {"overall": "pass" | "warn" | "fail",
      "thresholds": {<the [health] config values>},
-     "sensors": {name: {"verdict": "pass" | "warn" | "fail" | "disabled",
+     "sensors": {name: {"verdict": "pass" | "warn" | "fail" | "disabled" | "withheld",
                         "findings": [{"check", "level", "message", "value", "limit"}, ...]}}}
 
 Checks, each on one sensor (thresholds are the ``[health]`` keys):
@@ -34,8 +34,9 @@ Checks, each on one sensor (thresholds are the ``[health]`` keys):
     gated; warn when ``ratio < inert_gate_ratio`` (default 0.1: about 30 RMS innovations for
     p = 0.997, 1 dof), which means the gate cannot fire on any plausible error.
 
-A disabled sensor is reported with verdict ``disabled`` and no findings. Overall is the worst
-verdict of the enabled sensors. Values and limits are in SI units and radians; messages use the
+A disabled sensor is reported with verdict ``disabled`` and no findings, and so is a sensor whose
+every reading a what-if run withheld (``--drop``, ``--only``), with verdict ``withheld``: there
+is nothing to judge. Overall is the worst verdict of the other sensors. Values and limits are in SI units and radians; messages use the
 units of ``summary.md`` (degrees). numpy only.
 """
 
@@ -88,6 +89,9 @@ def assess_health(summary: dict, residuals, thresholds) -> dict:
         if not sensor["enabled"]:
             sensors[name] = {"verdict": "disabled", "findings": []}
             continue
+        if sensor["components"] and _all_withheld(sensor):
+            sensors[name] = {"verdict": "withheld", "findings": []}
+            continue
         mine = residuals["sensor"] == name
         rows = {key: column[mine] for key, column in columns.items()}
         findings = [
@@ -96,8 +100,14 @@ def assess_health(summary: dict, residuals, thresholds) -> dict:
             for finding in check(sensor, rows, span, thresholds)
         ]
         sensors[name] = {"verdict": _worst(f["level"] for f in findings), "findings": findings}
-    judged = (s["verdict"] for s in sensors.values() if s["verdict"] != "disabled")
+    judged = (s["verdict"] for s in sensors.values() if s["verdict"] not in ("disabled", "withheld"))
     return {"overall": _worst(judged), "thresholds": dataclasses.asdict(thresholds), "sensors": sensors}
+
+
+def _all_withheld(sensor) -> bool:
+    """Every component of the sensor's readings was withheld (or absent) by a what-if run."""
+    rejected = sensor["rejected"]
+    return rejected.get("withheld", 0) > 0 and rejected.get("withheld", 0) + rejected.get("missing", 0) == sensor["components"]
 
 
 def failures(health: dict) -> str:

@@ -47,6 +47,7 @@ def sensor_summary(res, type_name="encoder", enabled=True):
     return {
         "type": type_name,
         "enabled": enabled,
+        "components": int(res["t"].size),
         "accepted": n,
         "rejected": dict(zip(reasons.tolist(), counts.tolist())),
         "fields": {res["field"][0]: {
@@ -200,6 +201,21 @@ def test_survey_sensors_are_not_checked_for_silence_and_disabled_sensors_are_not
     assert health["sensors"]["survey"] == {"verdict": "pass", "findings": []}
     assert health["sensors"]["off"] == {"verdict": "disabled", "findings": []}
     assert health["overall"] == "pass"
+
+
+def test_a_sensor_a_what_if_run_withheld_entirely_is_not_judged():
+    """--drop gps: its readings are ledgered 'withheld'; judged, it would pass with no used
+    reading (misleading) and warn of silence after t = 9 s."""
+    dropped = ledger(np.full(10, np.nan), t=np.arange(10.0), reasons=np.full(10, "withheld", dtype=object),
+                     sensor="gps")
+    health = health_of(ledger(normal()), dropped, types=["encoder", "gps"])
+    assert health["sensors"]["gps"] == {"verdict": "withheld", "findings": []}
+    assert health["overall"] == "pass"
+    # a sensor withheld only in part (an --outage) is judged as usual
+    partly = ledger(np.r_[normal(n=20), np.full(5, np.nan)], t=np.arange(25.0),
+                    reasons=np.r_[np.full(20, "accepted", dtype=object), np.full(5, "withheld", dtype=object)],
+                    sensor="gps")
+    assert health_of(ledger(normal()), partly, types=["encoder", "gps"])["sensors"]["gps"]["verdict"] != "withheld"
 
 
 def test_inert_gate_warns_when_innovations_are_tiny_against_their_sigma():

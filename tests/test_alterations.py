@@ -210,9 +210,9 @@ def test_config_time_offset_and_the_command_line_override(clean_path):
     assert from_config.manifest["config"]["sensors"]["compass"]["time_offset_s"] == -0.02
 
 
-def test_an_unaltered_run_records_no_alterations_and_no_new_config_keys(baseline):
+def test_an_unaltered_run_records_no_alterations_and_a_zero_time_offset(baseline):
     assert "alterations" not in baseline.manifest and "alterations" not in baseline.summary
-    assert "time_offset_s" not in baseline.manifest["config"]["sensors"]["gps"]
+    assert baseline.manifest["config"]["sensors"]["gps"]["time_offset_s"] == 0.0
     assert "time_offset_s = 0.0\n" in reference_toml()
     assert load_config(None, ["sensors.gps.time_offset_s=0.0"]).sha256 == load_config().sha256
 

@@ -203,9 +203,10 @@ def test_to_toml_is_deterministic_with_fixed_key_order(tmp_path):
     assert cfg.to_toml() == cfg.to_toml() == load_config(write(tmp_path, shuffled, "d.toml")).to_toml()
     data = cfg.to_dict()
     assert list(data) == ["filter", "process_noise", "vehicle", "sensors", "inputs", "health"]
-    assert list(data["filter"]) == ["model", "predict_step_s", "output_rate_hz", "initial", "zupt", "failure"]
+    assert list(data["filter"]) == ["model", "predict_step_s", "output_rate_hz", "init", "control_tau_s",
+                                    "pitch_limit_deg", "initial", "zupt", "failure"]
     assert list(data["sensors"]) == ["a", "b"]
-    assert list(data["sensors"]["b"]) == ["type", "enabled", "gate", "gate_probability",
+    assert list(data["sensors"]["b"]) == ["type", "enabled", "gate", "gate_probability", "time_offset_s",
                                          "sigma_min_mps", "scale_factor", "zupt_speed_mps"]
     assert list(data["inputs"]["zz"]) == ["match", "time_column", "time_scale", "time_offset_s",
                                          "columns", "scale"]

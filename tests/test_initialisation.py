@@ -67,7 +67,7 @@ def test_absolute_is_the_configured_start_and_records_nothing(drive):
     assert prepared.initialisation is None
     result = replay([path], overrides=["filter.init=absolute"])
     assert "initialisation" not in result.manifest and "initialisation" not in result.summary
-    assert "init" not in result.manifest["config"]["filter"]
+    assert result.manifest["config"]["filter"]["init"] == "absolute"
     # 2.2 km from the configured origin with 5 m sigma: every fix is gated (but for the failure
     # check, which takes the lock-out for a divergence and recovers the position)
     locked = replay([path], overrides=["filter.init=absolute", "filter.failure.enabled=false"])

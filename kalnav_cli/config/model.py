@@ -140,11 +140,10 @@ class SensorConfig:
     time_offset_s: float
     params: Mapping
 
-    def to_dict(self, complete: bool = False) -> dict:
-        """The sensor table as plain TOML data (name excluded: it is the table's key); keys
-        ``omit_at_default`` at their default are left out unless ``complete``."""
+    def to_dict(self) -> dict:
+        """The sensor table as plain TOML data (name excluded: it is the table's key)."""
         common = {key.name: getattr(self, key.name) for key in schema.SENSOR_COMMON_KEYS}
-        return _plain(_shown({**common, **self.params}, schema.SENSOR_COMMON_KEYS, complete))
+        return _plain({**common, **self.params})
 
 
 @dataclass(frozen=True)
@@ -211,19 +210,13 @@ class Config:
     inputs: Mapping
     health: HealthConfig
 
-    def to_dict(self, complete: bool = False) -> dict:
-        """The effective configuration as a nested plain dict in a fixed key order.
-
-        Keys marked ``omit_at_default`` in the schema are left out while at their default (so
-        the manifest and :attr:`sha256` of a run that does not use them stay as they were),
-        unless ``complete`` (the reference and starter files). Either form loads back into an
-        equal config.
-        """
+    def to_dict(self) -> dict:
+        """The effective configuration as a nested plain dict in a fixed key order."""
         return {
-            "filter": _plain(_shown(dataclasses.asdict(self.filter), schema.FILTER.keys, complete)),
+            "filter": _plain(self.filter),
             "process_noise": _plain(self.process_noise),
             "vehicle": _plain(self.vehicle),
-            "sensors": {name: sensor.to_dict(complete) for name, sensor in self.sensors.items()},
+            "sensors": {name: sensor.to_dict() for name, sensor in self.sensors.items()},
             "inputs": {name: mapping.to_dict() for name, mapping in self.inputs.items()},
             "health": _plain(self.health),
         }
@@ -236,13 +229,6 @@ class Config:
     def sha256(self) -> str:
         """Hex SHA-256 of :meth:`to_toml` (UTF-8)."""
         return hashlib.sha256(self.to_toml().encode("utf-8")).hexdigest()
-
-
-def _shown(table: dict, keys: tuple, complete: bool) -> dict:
-    """``table`` without the entries of ``keys`` marked ``omit_at_default`` that hold their
-    default (all of them kept when ``complete``)."""
-    hidden = {key.name for key in keys if key.omit_at_default and not complete and table.get(key.name) == key.default}
-    return {name: value for name, value in table.items() if name not in hidden}
 
 
 def _plain(value):

@@ -90,11 +90,6 @@ class Key:
         Allowed strings of a CHOICE key.
     label : str
         What a CHOICE value is called in errors ("unknown sensor type 'x'").
-    omit_at_default : bool
-        True for a key whose default leaves a replay exactly as it was before the key existed:
-        the effective config (:meth:`~kalnav_cli.config.model.Config.to_dict`, hence the
-        manifest and the config hash) lists it only when it is set to another value, so that
-        runs not using it keep byte-identical outputs. The reference and starter files list it.
     """
 
     name: str
@@ -105,7 +100,6 @@ class Key:
     range: Range | None = None
     choices: tuple = ()
     label: str = "value"
-    omit_at_default: bool = False
 
 
 @dataclass(frozen=True)
@@ -136,17 +130,14 @@ FILTER = Table("filter", "The estimator and its time base.", (
         "position zero with zero uncertainty, the rest as absolute. first-readings: each state "
         "from its first usable reading with that reading's sigma, the rest as absolute (README: "
         "Initialisation).",
-        choices=("absolute", "relative", "first-readings"), label="initialisation mode",
-        omit_at_default=True),
+        choices=("absolute", "relative", "first-readings"), label="initialisation mode"),
     Key("control_tau_s", NUMBER, 0.0,
         "Time constant of the smoothed position track for controllers (SPEC 11.7): the state rows "
         "get x_ctrl, y_ctrl, z_ctrl, the position with every update's jump absorbed and let out "
-        "with this time constant; the filter state is untouched. 0: no track.", "s", ge(0),
-        omit_at_default=True),
+        "with this time constant; the filter state is untouched. 0: no track.", "s", ge(0)),
     Key("pitch_limit_deg", NUMBER, 89.0,
         "|pitch| is clamped to this after every prediction and update: the Euler rates divide by "
-        "cos(pitch). Each clamp is counted and reported.", "deg", Range(0, 90, low_open=True, high_open=True),
-        omit_at_default=True),
+        "cos(pitch). Each clamp is counted and reported.", "deg", Range(0, 90, low_open=True, high_open=True)),
 ))
 
 FILTER_ZUPT = Table("filter.zupt", "Zero-velocity updates (SPEC 11.5; README: Zero-velocity updates). "
@@ -275,8 +266,7 @@ SENSOR_COMMON_KEYS = (
         "", Range(0, 1, low_open=True, high_open=True)),
     Key("time_offset_s", NUMBER, 0.0,
         "Latency correction: a reading's event time is its logged time plus this; events are "
-        "ordered by event time. kalnav replay --time-offset overrides it.", "s",
-        omit_at_default=True),
+        "ordered by event time. kalnav replay --time-offset overrides it.", "s"),
 )
 
 

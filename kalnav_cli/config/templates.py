@@ -42,13 +42,13 @@ def reference_toml() -> str:
         "sensors": {name: {"type": name} for name in SENSOR_TYPES},
         "inputs": {"dr": _REFERENCE_INPUT},
     }
-    effective = build_config(document, "<reference>").to_dict(complete=True)
+    effective = build_config(document, "<reference>").to_dict()
     return schema_commented(effective, _REFERENCE_HEADER)
 
 
 def starter_toml() -> str:
     """The built-in default configuration with the schema comments: a file to start from."""
-    return schema_commented(load_config().to_dict(complete=True), _STARTER_HEADER)
+    return schema_commented(load_config().to_dict(), _STARTER_HEADER)
 
 
 def schema_commented(document: dict, header: tuple) -> str:

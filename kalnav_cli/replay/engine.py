@@ -71,15 +71,13 @@ N_COVARIANCE = N_STATES * (N_STATES + 1) // 2
 
 
 @jit_cold
-def _note_clamp(x, limit_rad, t, carry, mode):
-    """Clamp the pitch (:func:`~kalnav_cli.core.ekf.clamp_pitch`), counting clamps and keeping
-    the time and pitch of the first."""
-    pitch = x[PITCH]
-    if clamp_pitch(x, limit_rad):
-        if carry[_CLAMPS] == 0:
-            mode[_M_CLAMP_T] = t
-            mode[_M_CLAMP_PITCH] = pitch
-        carry[_CLAMPS] += 1
+def _count_clamp(pitch_rad, t, carry, mode):
+    """Count a pitch clamp (:func:`~kalnav_cli.core.ekf.clamp_pitch`), keeping the time and
+    the pitch before it of the first."""
+    if carry[_CLAMPS] == 0:
+        mode[_M_CLAMP_T] = t
+        mode[_M_CLAMP_PITCH] = pitch_rad
+    carry[_CLAMPS] += 1
 
 
 @jit
@@ -87,7 +85,8 @@ def predict_to(x, P, t, target, predict_step_s, q_body, work, hold, pitch_limit_
     """Predict in place from time ``t`` to ``target`` in equal sub-steps no longer than the
     predict step; returns the new time (``t`` when ``target <= t``: only forward).
     ``work`` is the scratch space of :func:`~kalnav_cli.core.ekf.predict`. With ``hold`` (zup
-    mode) the state and P are held and only the time moves. Pitch is clamped after each step."""
+    mode) the state and P are held and only the time moves. Pitch is clamped after each step;
+    a prediction that needed clamps counts as one clamp."""
     span = target - t
     if span <= 0.0:
         return t
@@ -95,10 +94,16 @@ def predict_to(x, P, t, target, predict_step_s, q_body, work, hold, pitch_limit_
         return target  # time stamps equal but for rounding (a reading on an output time)
     n_steps = max(1, int(math.ceil(span / predict_step_s - 1e-9)))
     dt = span / n_steps
+    clamped_pitch = math.nan  # (no call in the loop: it would slow every step)
+    clamped_at = t
     for k in range(n_steps):
         predict(x, P, dt, q_body, work)
-        if abs(x[PITCH]) > pitch_limit_rad:
-            _note_clamp(x, pitch_limit_rad, t + (k + 1) * dt, carry, mode)
+        pitch = x[PITCH]
+        if clamp_pitch(x, pitch_limit_rad) and math.isnan(clamped_pitch):
+            clamped_pitch = pitch
+            clamped_at = t + (k + 1) * dt
+    if not math.isnan(clamped_pitch):
+        _count_clamp(clamped_pitch, clamped_at, carry, mode)
     return target
 
 
@@ -115,8 +120,9 @@ def _leaves_zupt(e, event_sensor, event_z, event_skip, sensor_zupt_speed, guard_
 def _updated(x, bx, by, bz, t, tau_s, pitch_limit_rad, carry, mode):
     """After an update was applied: clamp the pitch, and move the controller track's offset by
     the position jump from ``(bx, by, bz)`` (SPEC 11.7)."""
-    if abs(x[PITCH]) > pitch_limit_rad:
-        _note_clamp(x, pitch_limit_rad, t, carry, mode)
+    pitch = x[PITCH]
+    if clamp_pitch(x, pitch_limit_rad):
+        _count_clamp(pitch, t, carry, mode)
     if tau_s > 0.0:
         _control_jump(x, bx, by, bz, t, tau_s, mode)
 
@@ -308,6 +314,7 @@ def replay_events(
 
         nis = 0.0
         valid = True
+        bx, by, bz = x[0], x[1], x[2]
         if n_valid == 1:
             # One component: its prior innovation is the sequential one, so the reading is gated
             # before it is applied, with the P H^T already formed (``ph``, for the last measure).
@@ -317,9 +324,7 @@ def replay_events(
             nis = nu * nu / S if valid else np.nan
             accepted = valid and nis <= sensor_gate[s, 1]
             if accepted and not failed:
-                bx, by, bz = x[0], x[1], x[2]
                 apply_update(x, P, ph, nu, S)
-                _updated(x, bx, by, bz, t_e, tau_s, limit, carry, mode)
         else:
             # Sequential scalar updates on a working copy; the reading is kept or gated as a whole.
             x_w[:] = x
@@ -338,10 +343,10 @@ def replay_events(
                 nis += nu * nu / S
             accepted = valid and nis <= sensor_gate[s, n_valid]
             if accepted and not failed:
-                bx, by, bz = x[0], x[1], x[2]
                 x[:] = x_w
                 P[:] = P_w
-                _updated(x, bx, by, bz, t_e, tau_s, limit, carry, mode)
+        if accepted and not failed:
+            _updated(x, bx, by, bz, t_e, tau_s, limit, carry, mode)
         gate = sensor_gate[s, n_valid]
         for r in range(first_row, row):
             if led_reason[r] != 0:

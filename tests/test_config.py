@@ -269,8 +269,8 @@ def test_later_overrides_win():
     ("sensors.g2.sigma_m=[1, 2, 3]", "--set: sensors.g2.type: missing required key"),
     ("filter.model.name=x", "--set: filter.model: cannot set filter.model.name inside string 'kelly8'"),
     ("a b=1", "--set: 'a b': not a TOML key path"),
-    ("filter.typo=1", "--set: filter.typo: unknown key (known in filter: control_tau_s, failure, init, initial, "
-                      "model, output_rate_hz, pitch_limit_deg, predict_step_s, zupt)"),
+    ("filter.typo=1", ("--set: filter.typo: unknown key (known in filter: control_tau_s, failure, init, initial, "
+                       "model, output_rate_hz, pitch_limit_deg, predict_step_s, zupt)")),
     ("filter.failure.window_readings=2.5",
      "--set: filter.failure.window_readings: expected an integer, got number 2.5"),
     ("filter.failure.max_consecutive_gated=-1", "--set: filter.failure.max_consecutive_gated: must be >= 0, got -1"),

@@ -201,9 +201,9 @@ def test_pitch_driven_to_90_degrees_is_clamped_and_nothing_turns_nan():
     (record,) = filter_event_records(out, ["ahrs"])
     assert record["kind"] == "pitch_clamped" and record["clamps"] == out["pitch_clamps"]
     assert record["t"] == 0.0 and np.degrees(record["pitch_rad"]) > 89.9
-    assert filter_event_warnings([record]) == [
-        f"pitch reached {np.degrees(record['pitch_rad']):.2f} deg at t = 0.00 s and was clamped to +-89.00 deg "
-        f"({out['pitch_clamps']} clamps in the run)"]
+    message = (f"pitch reached {np.degrees(record['pitch_rad']):.2f} deg at t = 0.00 s and was clamped to "
+               f"+-89.00 deg ({out['pitch_clamps']} clamps in the run)")
+    assert filter_event_warnings([record]) == [message]
     unclamped = run(events, [ahrs], x0=x0, q=q, options=loop_options(pitch_limit_deg=90.0 - 1e-6))
     assert unclamped["status"] == records.STATUS_COVARIANCE_INVALID
 

@@ -246,8 +246,10 @@ def test_recoveries_scale_only_the_measured_states_and_keep_p_positive_semi_defi
     for M in (inflated, reset):
         assert np.linalg.eigvalsh(M).min() > 0.0
     # one sigma: (nu^2 - R) / HPH for each component, the largest
-    assert matching_factor(np.array([3.0, 1.0]), np.array([2.0, 1.0]), np.array([1.0, 0.5]), 2) == 8.0
-    assert matching_factor(np.array([0.1]), np.array([1.0]), np.array([0.5]), 1) == 1.0
+    comps = np.array([0, 2])  # the reading's fields 0 and 2; R = sigma^2 = 1 and 0.5
+    sigma = np.array([1.0, np.nan, math.sqrt(0.5)])
+    assert matching_factor(np.array([3.0, 1.0]), np.array([2.0, 1.0]), sigma, comps, 2) == pytest.approx(8.0)
+    assert matching_factor(np.array([0.1]), np.array([1.0]), sigma[2:], np.array([0]), 1) == 1.0
 
 
 def test_compiled_and_uncompiled_loops_agree_through_zupt_failures_and_the_control_track(tmp_path):

@@ -28,21 +28,20 @@ from kalnav_cli.core.angles import wrap_scalar
 from kalnav_cli.core.ekf import (
     apply_update, clamp_pitch, covariance_is_valid, predict, predict_work, project, scalar_update,
 )
-from kalnav_cli.core.jit import jit, jit_cold
+from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import N_STATES, PITCH
 from kalnav_cli.core.zupt import zero_velocity_update
 from kalnav_cli.models.dispatch import measure, usable
 from kalnav_cli.replay import records
 from kalnav_cli.replay.policy import (
-    CONTROL_TAU_S, FAIL_ON, FAIL_PROBATION_S, FAIL_WINDOW, PITCH_LIMIT_RAD, ZUPT_DWELL_S, ZUPT_ON, ZUPT_VAR_V,
-    ZUPT_VAR_WZ, loop_options,
+    CONTROL_TAU_S, FAIL_CONSECUTIVE, FAIL_FRACTION, FAIL_MIN_GATED_S, FAIL_ON, FAIL_PROBATION_S, FAIL_WINDOW,
+    PITCH_LIMIT_RAD, ZUPT_DWELL_S, ZUPT_ON, ZUPT_VAR_V, ZUPT_VAR_WZ, loop_options,
 )
 from kalnav_cli.replay.supervision import (
-    F_FAILED_AT, FAILED, G_PASSES, G_STATUS, N_GUARD_F, N_GUARD_I, N_RECORD_F, N_RECORD_I, R_CAUSE, R_EVENT,
-    R_KIND, R_OTHER, R_SENSOR, R_T, add_record, handle_trip, matching_factor, note_outcome, note_output,
-    probation_passed,
+    FAILED, G_FAILED_AT, G_RUN_START, G_STATUS, N_RECORD_F, N_RECORD_I, R_CAUSE, R_EVENT, R_KIND, R_OTHER, R_SENSOR, R_T,
+    guard_width, handle_trip, note_outcome, note_output, probation_test,
 )
-from kalnav_cli.replay.zupt import N_ZUPT, Z_LAST_VOTE, Z_ON, Z_QUIET_SINCE, ZUPT_ENTERED, zupt_vote
+from kalnav_cli.replay.zupt import N_ZUPT, Z_LAST_VOTE, Z_ON, Z_QUIET_SINCE, ZUPT_ENTERED, moving, zupt_vote
 
 #: Spans shorter than this are not propagated (1 ns: readings that fall on an output time but
 #: for floating-point rounding of ``t0 + k * step``); the clock still moves to the target.
@@ -61,32 +60,41 @@ MAX_RECORDS_PER_EVENT = 3
 # of pitch clamps, the event records in the buffer, the event to resume from.
 _K_OUT, _ROW, _K_BASE, _ROW_BASE, _STATUS, _STATUS_EVENT, _CLAMPS, _N_REC, _RESUME = range(9)
 
-# Slots of the float ``mode`` vector: time and pitch of the first clamp, the controller
-# track's offset (3) and the time it was last brought up to date.
-_M_CLAMP_T, _M_CLAMP_PITCH, _M_CTRL_T, _M_CTRL = range(4)
-_N_MODE = _M_CTRL + 3
+# Slots of the float ``clock`` vector: current filter time, first event time, time and pitch
+# of the first pitch clamp, the time the controller track's offset was last brought up to date
+# and the offset (3).
+_T, _T0, _CLAMP_T, _CLAMP_PITCH, _CTRL_T, _CTRL = range(6)
+_N_CLOCK = _CTRL + 3
+
+#: Columns of a state row in the loop's buffer: the state, the zup flag (0 or 1) and the
+#: controller track (x, y, z; written when it is on).
+ROW_ZUPT = N_STATES
+ROW_CTRL = N_STATES + 1
+N_ROW = N_STATES + 4
 
 #: Number of covariance entries recorded per output row (the upper triangle of P, row-major).
 N_COVARIANCE = N_STATES * (N_STATES + 1) // 2
 
 
-@jit_cold
-def _count_clamp(pitch_rad, t, carry, mode):
-    """Count a pitch clamp (:func:`~kalnav_cli.core.ekf.clamp_pitch`), keeping the time and
-    the pitch before it of the first."""
-    if carry[_CLAMPS] == 0:
-        mode[_M_CLAMP_T] = t
-        mode[_M_CLAMP_PITCH] = pitch_rad
-    carry[_CLAMPS] += 1
+@jit
+def _count_clamp(x, limit_rad, t, carry, clock):
+    """Clamp the pitch (:func:`~kalnav_cli.core.ekf.clamp_pitch`) and count the clamp, keeping
+    the time and the pitch before it of the first. (Called only when the pitch is past the
+    limit: every call binds arrays, which costs the loop reference counting.)"""
+    pitch = x[PITCH]
+    if clamp_pitch(x, limit_rad):
+        if carry[_CLAMPS] == 0:
+            clock[_CLAMP_T] = t
+            clock[_CLAMP_PITCH] = pitch
+        carry[_CLAMPS] += 1
 
 
 @jit
-def predict_to(x, P, t, target, predict_step_s, q_body, work, hold, pitch_limit_rad, carry, mode):
+def predict_to(x, P, t, target, predict_step_s, q_body, work, hold):
     """Predict in place from time ``t`` to ``target`` in equal sub-steps no longer than the
     predict step; returns the new time (``t`` when ``target <= t``: only forward).
     ``work`` is the scratch space of :func:`~kalnav_cli.core.ekf.predict`. With ``hold`` (zup
-    mode) the state and P are held and only the time moves. Pitch is clamped after each step;
-    a prediction that needed clamps counts as one clamp."""
+    mode) the state and P are held and only the time moves."""
     span = target - t
     if span <= 0.0:
         return t
@@ -94,88 +102,72 @@ def predict_to(x, P, t, target, predict_step_s, q_body, work, hold, pitch_limit_
         return target  # time stamps equal but for rounding (a reading on an output time)
     n_steps = max(1, int(math.ceil(span / predict_step_s - 1e-9)))
     dt = span / n_steps
-    clamped_pitch = math.nan  # (no call in the loop: it would slow every step)
-    clamped_at = t
-    for k in range(n_steps):
+    for _ in range(n_steps):
         predict(x, P, dt, q_body, work)
-        pitch = x[PITCH]
-        if clamp_pitch(x, pitch_limit_rad) and math.isnan(clamped_pitch):
-            clamped_pitch = pitch
-            clamped_at = t + (k + 1) * dt
-    if not math.isnan(clamped_pitch):
-        _count_clamp(clamped_pitch, clamped_at, carry, mode)
     return target
 
 
 @jit
-def _leaves_zupt(e, event_sensor, event_z, event_skip, sensor_zupt_speed, guard_i, fail_on):
+def _leaves_zupt(e, event_sensor, event_z, event_skip, sensor_zupt_speed, guard, fail_on):
     """Whether event ``e``, in zup mode, is a speed reading that leaves it (:func:`zupt_vote`'s
     rule, known before the prediction to the reading)."""
     s = event_sensor[e]
-    return (event_skip[e] == 0 and not (fail_on and guard_i[s, G_STATUS] == FAILED)
+    return (event_skip[e] == 0 and not (fail_on and guard[s, G_STATUS] == FAILED)
             and math.isfinite(event_z[e, 0]) and abs(event_z[e, 0]) >= sensor_zupt_speed[s])
 
 
 @jit
-def _updated(x, bx, by, bz, t, tau_s, pitch_limit_rad, carry, mode):
+def _updated(x, bx, by, bz, t, tau_s, pitch_limit_rad, carry, clock):
     """After an update was applied: clamp the pitch, and move the controller track's offset by
-    the position jump from ``(bx, by, bz)`` (SPEC 11.7)."""
-    pitch = x[PITCH]
-    if clamp_pitch(x, pitch_limit_rad):
-        _count_clamp(pitch, t, carry, mode)
+    the position jump from ``(bx, by, bz)`` (SPEC 11.7)::
+
+        delta = delta exp(-(t - t_delta) / tau) + (r_after - r_before);  t_delta = t
+    """
+    if abs(x[PITCH]) > pitch_limit_rad:
+        _count_clamp(x, pitch_limit_rad, t, carry, clock)
     if tau_s > 0.0:
-        _control_jump(x, bx, by, bz, t, tau_s, mode)
-
-
-@jit_cold
-def _control_jump(x, bx, by, bz, t, tau_s, mode):
-    """``delta = delta exp(-(t - t_delta) / tau) + (r_after - r_before)``; ``t_delta = t``."""
-    decay = math.exp(-(t - mode[_M_CTRL_T]) / tau_s)
-    mode[_M_CTRL] = mode[_M_CTRL] * decay + (x[0] - bx)
-    mode[_M_CTRL + 1] = mode[_M_CTRL + 1] * decay + (x[1] - by)
-    mode[_M_CTRL + 2] = mode[_M_CTRL + 2] * decay + (x[2] - bz)
-    mode[_M_CTRL_T] = t
+        decay = math.exp(-(t - clock[_CTRL_T]) / tau_s)
+        clock[_CTRL] = clock[_CTRL] * decay + (x[0] - bx)
+        clock[_CTRL + 1] = clock[_CTRL + 1] * decay + (x[1] - by)
+        clock[_CTRL + 2] = clock[_CTRL + 2] * decay + (x[2] - bz)
+        clock[_CTRL_T] = t
 
 
 @jit
 def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
-                         state_t, state_x, state_P, state_zupt, state_ctrl, zupt, mode, options):
+                         state_t, state_rows, state_P, hold, pitch_limit_rad, tau_s):
     """Predict through and record every output time before ``t_limit`` (or at it, if inclusive).
 
-    Rows go into the chunk's buffers at ``k - carry[_K_BASE]``; ``state_P`` gets the upper
-    triangle of P (:data:`N_COVARIANCE` entries, row-major, the order of
-    :data:`~kalnav_cli.core.state.UPPER_TRIANGLE`), ``state_zupt`` whether the filter is in zup
-    mode and, when the controller track is on, ``state_ctrl`` its position
-    ``r - delta exp(-(t - t_delta) / tau)``. Stops when the buffers are full.
+    Rows go into the chunk's buffers at ``k - carry[_K_BASE]``; ``state_rows`` gets the state,
+    whether the filter is in zup mode (``hold``) and, when the controller track is on, its
+    position ``r - delta exp(-(t - t_delta) / tau)`` (:data:`N_ROW` columns); ``state_P`` the
+    upper triangle of P (:data:`N_COVARIANCE` entries, row-major, the order of
+    :data:`~kalnav_cli.core.state.UPPER_TRIANGLE`). Stops when the buffers are full.
     """
     k = carry[_K_OUT]
     base = carry[_K_BASE]
-    first = k
-    hold = zupt[Z_ON] == 1.0
     while k - base < state_t.shape[0]:
         t_out = t0 + k * output_step_s
         if t_out > t_limit or (t_out == t_limit and not inclusive):
             break
-        clock[0] = predict_to(x, P, clock[0], t_out, predict_step_s, q_body, work, hold, options[PITCH_LIMIT_RAD],
-                              carry, mode)
+        clock[_T] = predict_to(x, P, clock[_T], t_out, predict_step_s, q_body, work, hold)
+        if abs(x[PITCH]) > pitch_limit_rad:
+            _count_clamp(x, pitch_limit_rad, t_out, carry, clock)
         r = k - base
         state_t[r] = t_out
         m = 0
         for i in range(N_STATES):
-            state_x[r, i] = x[i]
+            state_rows[r, i] = x[i]
             for j in range(i, N_STATES):
                 state_P[r, m] = P[i, j]
                 m += 1
+        state_rows[r, ROW_ZUPT] = 1.0 if hold else 0.0
+        if tau_s > 0.0:
+            decay = math.exp(-(t_out - clock[_CTRL_T]) / tau_s)
+            for i in range(3):
+                state_rows[r, ROW_CTRL + i] = x[i] - clock[_CTRL + i] * decay
         k += 1
     carry[_K_OUT] = k
-    # no update happens on the way: the mode and the controller offset hold for these rows
-    tau_s = options[CONTROL_TAU_S]
-    for r in range(first - base, k - base):
-        state_zupt[r] = hold
-        if tau_s > 0.0:
-            decay = math.exp(-(state_t[r] - mode[_M_CTRL_T]) / tau_s)
-            for i in range(3):
-                state_ctrl[r, i] = state_x[r, i] - mode[_M_CTRL + i] * decay
 
 
 @jit
@@ -185,22 +177,27 @@ def replay_events(
     sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
     predict_step_s, output_step_s, q_body,
     x, P, clock, carry,
-    state_t, state_x, state_P,
+    state_t, state_rows, state_P,
     led_event, led_comp, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted, led_reason,
     sensor_measured, sensor_zupt_speed, sensor_zupt_withheld, options, reset_variance,
-    state_zupt, state_ctrl, zupt, mode, guard_i, guard_f, ring_t, ring_gated, rec_i, rec_f,
+    zupt, guard, rec_i, rec_f,
 ):
     """Replay events ``begin:end``; the filter state is carried in ``x``, ``P``, ``clock``,
-    ``carry``, ``zupt``, ``mode`` and the failure check's arrays.
+    ``carry``, ``zupt`` and ``guard``.
 
-    ``clock = [t, t0]`` (current filter time, first event time); ``carry`` holds the next
-    output and ledger rows, the first of each in this chunk's buffers, the status and the event
-    of a failure, the pitch clamps, the records in ``rec_i``/``rec_f`` and, when the call
-    returned early to have the records emptied, the event to resume from (else ``end``). The
-    chunk's output and ledger buffers are filled in place; see :func:`run_filter` for their
-    meaning.
+    ``clock`` holds the current filter time, the first event time, the first pitch clamp and
+    the controller track's offset; ``carry`` the next output and ledger rows, the first of each
+    in this chunk's buffers, the status and the event of a failure, the pitch clamps, the
+    records in ``rec_i``/``rec_f`` and, when the call returned early to have the records
+    emptied, the event to resume from (else ``end``); ``zupt`` the zup mode
+    (:mod:`~kalnav_cli.replay.zupt`); ``guard`` the failure check's counts
+    (:mod:`~kalnav_cli.replay.supervision`). The chunk's output and ledger buffers are filled
+    in place; see :func:`run_filter` for their meaning.
+
+    Helpers are handed arrays only where they must: every array handed to a function, inlined
+    or not, costs a reference-count increment and decrement.
     """
-    t0 = clock[1]
+    t0 = clock[_T0]
     work = predict_work()
     H = np.empty(N_STATES)
     ph = np.empty(N_STATES)
@@ -209,11 +206,12 @@ def replay_events(
     comps = np.empty(3, dtype=np.int64)
     nu_prior = np.empty(3)
     s_prior = np.empty(3)
-    r_var = np.empty(3)
     zupt_on = options[ZUPT_ON] > 0.0
     fail_on = options[FAIL_ON] > 0.0
     tau_s = options[CONTROL_TAU_S]
     limit = options[PITCH_LIMIT_RAD]
+    max_consecutive, min_gated_s = options[FAIL_CONSECUTIVE], options[FAIL_MIN_GATED_S]
+    max_fraction, probation_s = options[FAIL_FRACTION], options[FAIL_PROBATION_S]
     row = carry[_ROW] - carry[_ROW_BASE]  # into this chunk's ledger buffers
     carry[_RESUME] = end
     for e in range(begin, end):
@@ -222,8 +220,8 @@ def replay_events(
             break
         t_e = event_t[e]
         hold = zupt[Z_ON] == 1.0
-        t_from = clock[0]
-        if hold and _leaves_zupt(e, event_sensor, event_z, event_skip, sensor_zupt_speed, guard_i, fail_on):
+        t_from = clock[_T]
+        if hold and _leaves_zupt(e, event_sensor, event_z, event_skip, sensor_zupt_speed, guard, fail_on):
             # the car moved off after the last quiet reading: the span since then, held so far,
             # is propagated (with v and wz about 0 that adds its Q to P)
             hold = False
@@ -232,25 +230,30 @@ def replay_events(
         # (checked here first: a call with this many arrays costs more than the check)
         if carry[_K_OUT] - carry[_K_BASE] < state_t.shape[0] and t0 + carry[_K_OUT] * output_step_s < t_e:
             record_outputs_until(t_e, False, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
-                                 state_t, state_x, state_P, state_zupt, state_ctrl, zupt, mode, options)
+                                 state_t, state_rows, state_P, zupt[Z_ON] == 1.0, limit, tau_s)
         if t_e - t_from >= NEGLIGIBLE_SPAN_S:
-            clock[0] = predict_to(x, P, t_from, t_e, predict_step_s, q_body, work, hold, limit, carry, mode)
+            clock[_T] = predict_to(x, P, t_from, t_e, predict_step_s, q_body, work, hold)
+            if abs(x[PITCH]) > limit:
+                _count_clamp(x, limit, t_e, carry, clock)
         else:
-            clock[0] = max(clock[0], t_e)
+            clock[_T] = max(clock[_T], t_e)
 
         s = event_sensor[e]
         code = sensor_code[s]
         dim = sensor_dim[s]
         params = sensor_params[s]
         live = event_skip[e] == 0
-        failed = fail_on and guard_i[s, G_STATUS] == FAILED
+        failed = fail_on and guard[s, G_STATUS] == FAILED
         if (zupt_on and live and not failed and not math.isnan(sensor_zupt_speed[s])
                 and math.isfinite(event_z[e, 0])):
-            if zupt_vote(zupt, abs(event_z[e, 0]), sensor_zupt_speed[s], t_e, s, e, options[ZUPT_DWELL_S],
-                         rec_i, rec_f, carry, _N_REC) == ZUPT_ENTERED:
+            speed = abs(event_z[e, 0])
+            if speed >= sensor_zupt_speed[s] and zupt[Z_ON] == 0.0:
+                moving(zupt, t_e)  # driving: the common case, kept out of the call below
+            elif zupt_vote(zupt, speed, sensor_zupt_speed[s], t_e, s, e, options[ZUPT_DWELL_S], rec_i, rec_f, carry,
+                           _N_REC) == ZUPT_ENTERED:
                 bx, by, bz = x[0], x[1], x[2]
                 zero_velocity_update(x, P, options[ZUPT_VAR_V], options[ZUPT_VAR_WZ], H, ph)
-                _updated(x, bx, by, bz, t_e, tau_s, limit, carry, mode)
+                _updated(x, bx, by, bz, t_e, tau_s, limit, carry, clock)
                 if not covariance_is_valid(P):
                     carry[_STATUS] = records.STATUS_COVARIANCE_INVALID
                     carry[_STATUS_EVENT] = e
@@ -270,10 +273,9 @@ def replay_events(
             continue
 
         # a failed sensor on probation: its readings are tested against the gate, not applied
-        testing = failed and options[FAIL_PROBATION_S] > 0.0 and t_e - guard_f[s, F_FAILED_AT] >= options[
-            FAIL_PROBATION_S]
+        testing = failed and probation_s > 0.0 and t_e - guard[s, G_FAILED_AT] >= probation_s
         if fail_on and live:
-            note_output(guard_i, guard_f, s, event_z[e], t_e)
+            note_output(guard, s, t_e, event_z[e, 0], event_z[e, 1], event_z[e, 2])
 
         # Components that can be used; the rest get their reason now. The ledger shows the
         # marginal prior innovation of each component and its sigma.
@@ -345,8 +347,8 @@ def replay_events(
             if accepted and not failed:
                 x[:] = x_w
                 P[:] = P_w
-        if accepted and not failed:
-            _updated(x, bx, by, bz, t_e, tau_s, limit, carry, mode)
+        if accepted and not failed and (tau_s > 0.0 or abs(x[PITCH]) > limit):
+            _updated(x, bx, by, bz, t_e, tau_s, limit, carry, clock)
         gate = sensor_gate[s, n_valid]
         for r in range(first_row, row):
             if led_reason[r] != 0:
@@ -363,17 +365,12 @@ def replay_events(
                 led_reason[r] = records.GATED
         if fail_on and valid:
             if not failed:
-                cause = note_outcome(guard_i, guard_f, ring_t, ring_gated, s, t_e, not accepted, nis, options)
+                cause = note_outcome(guard, s, t_e, not accepted, nis, max_consecutive, min_gated_s, max_fraction)
                 if cause != 0:
-                    for i in range(n_valid):
-                        r_var[i] = event_sigma[e, comps[i]] ** 2
-                    handle_trip(cause, s, e, t_e, matching_factor(nu_prior, s_prior, r_var, n_valid), guard_i,
-                                guard_f, ring_t, sensor_measured, P, options, reset_variance, rec_i, rec_f, carry,
-                                _N_REC)
-            elif testing and probation_passed(guard_i, s, accepted, options):
-                add_record(rec_i, rec_f, carry, _N_REC, records.SENSOR_REENABLED, s, -1, e, 0, t_e,
-                           float(guard_i[s, G_PASSES]), guard_f[s, F_FAILED_AT], math.nan, math.nan, math.nan,
-                           math.nan)
+                    handle_trip(cause, s, e, t_e, nu_prior, s_prior, event_sigma[e], comps, n_valid, guard,
+                                sensor_measured, P, options, reset_variance, rec_i, rec_f, carry, _N_REC)
+            elif testing:
+                probation_test(guard, s, e, t_e, accepted, options, rec_i, rec_f, carry, _N_REC)
         if accepted and not failed and not covariance_is_valid(P):
             carry[_STATUS] = records.STATUS_COVARIANCE_INVALID
             carry[_STATUS_EVENT] = e
@@ -474,16 +471,15 @@ def run_filter(
     sink = gathered if sink is None else sink
     x = np.array(x0, dtype=float)
     P = np.array(P0, dtype=float)
-    clock = np.array([t0, t0])
+    clock = np.zeros(_N_CLOCK)
+    clock[_T] = clock[_T0] = clock[_CTRL_T] = t0
     carry = np.zeros(9, dtype=np.int64)
     carry[_STATUS], carry[_STATUS_EVENT] = records.STATUS_OK, -1
     zupt = np.zeros(N_ZUPT)
     zupt[Z_QUIET_SINCE] = np.nan
-    mode = np.zeros(_N_MODE)
-    mode[_M_CTRL_T] = t0
     window = int(options[FAIL_WINDOW])
-    guard = (np.zeros((n_sensors, N_GUARD_I), dtype=np.int64), np.full((n_sensors, N_GUARD_F), np.nan),
-             np.zeros((n_sensors, window)), np.zeros((n_sensors, window), dtype=bool))
+    guard = np.full((n_sensors, guard_width(window)), np.nan)
+    guard[:, :G_RUN_START] = 0.0  # the counts; the times and values start unknown
     log = _EventLog()
     loop_tail = (sensor_measured, sensor_zupt_speed, sensor_zupt_withheld, options, reset_variance)
     q_body = np.asarray(q_body, dtype=float)
@@ -503,8 +499,8 @@ def run_filter(
                 event_t, event_sensor, event_z, event_sigma, event_skip,
                 sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
                 predict_step_s, output_step_s, q_body,
-                x, P, clock, carry, states["t"], states["x"], states["P"], *ledger.values(), *loop_tail,
-                states["zupt"], states["ctrl"], zupt, mode, *guard, log.rec_i, log.rec_f,
+                x, P, clock, carry, states["t"], states["rows"], states["P"], *ledger.values(), *loop_tail,
+                zupt, guard, log.rec_i, log.rec_f,
             )
             log.drain(carry)
         _hand_over(sink, states, ledger, carry, control)
@@ -514,16 +510,16 @@ def run_filter(
         states, ledger = buffers.get(n_out - carry[_K_OUT], 0)
         carry[_K_BASE], carry[_ROW_BASE] = carry[_K_OUT], carry[_ROW]
         record_outputs_until(t_end, True, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
-                             predict_work(), states["t"], states["x"], states["P"], states["zupt"], states["ctrl"],
-                             zupt, mode, options)
+                             predict_work(), states["t"], states["rows"], states["P"], zupt[Z_ON] == 1.0,
+                             options[PITCH_LIMIT_RAD], options[CONTROL_TAU_S])
         _hand_over(sink, states, ledger, carry, control)
     if carry[_CLAMPS] > 0:
-        log.add(records.PITCH_CLAMPED, -1, mode[_M_CLAMP_T], carry[_CLAMPS], mode[_M_CLAMP_PITCH],
+        log.add(records.PITCH_CLAMPED, -1, clock[_CLAMP_T], carry[_CLAMPS], clock[_CLAMP_PITCH],
                 options[PITCH_LIMIT_RAD])
     out = gathered.result() if gathered is not None else {}
-    out.update(final_t=float(clock[0]), final_x=x, final_P=P, status=int(carry[_STATUS]),
+    out.update(final_t=float(clock[_T]), final_x=x, final_P=P, status=int(carry[_STATUS]),
                status_event=int(carry[_STATUS_EVENT]), filter_events=log.result(), pitch_clamps=int(carry[_CLAMPS]),
-               sensor_failed=guard[0][:, G_STATUS] == FAILED, options=options, sensor_measured=sensor_measured)
+               sensor_failed=guard[:, G_STATUS] == FAILED, options=options, sensor_measured=sensor_measured)
     return out
 
 
@@ -591,18 +587,20 @@ class _ChunkBuffers:
 
 
 def _state_buffers(size):
-    """Empty state-row buffers of ``size`` rows (the controller track's is filled only when on)."""
-    return {"t": np.empty(size), "x": np.empty((size, N_STATES)), "P": np.empty((size, N_COVARIANCE)),
-            "zupt": np.empty(size, dtype=bool), "ctrl": np.empty((size, 3))}
+    """Empty state-row buffers of ``size`` rows (:data:`N_ROW` columns per state row)."""
+    return {"t": np.empty(size), "rows": np.empty((size, N_ROW)), "P": np.empty((size, N_COVARIANCE))}
 
 
 def _hand_over(sink, states, ledger, carry, control):
     """Give the sink the rows the chunk filled (the buffers hold the chunk's rows from the
-    start); the controller track only when it is on."""
+    start): ``t``, ``x``, ``P``, ``zupt`` and, when it is on, the controller track ``ctrl``."""
     k = int(carry[_K_OUT] - carry[_K_BASE])
     m = int(carry[_ROW] - carry[_ROW_BASE])
-    rows = {name: column[:k] for name, column in states.items() if control or name != "ctrl"}
-    sink(rows, {name: column[:m] for name, column in ledger.items()})
+    rows = states["rows"][:k]
+    chunk = {"t": states["t"][:k], "x": rows[:, :N_STATES], "P": states["P"][:k], "zupt": rows[:, ROW_ZUPT] == 1.0}
+    if control:
+        chunk["ctrl"] = rows[:, ROW_CTRL:ROW_CTRL + 3]
+    sink(chunk, {name: column[:m] for name, column in ledger.items()})
 
 
 class _Gatherer:

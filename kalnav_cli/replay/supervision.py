@@ -25,8 +25,11 @@ A disabled sensor's readings are ledgered ``sensor_failed``. After ``probation_s
 tested against the gate without being applied, and ``probation_passes`` passes in a row
 (a repeat of the previous value does not count) bring the sensor back.
 
-The state lives in two per-sensor arrays with named slots (``guard_i``, ``guard_f``) and the
-window buffers; everything is compiled into the loop.
+The state lives in one per-sensor array, ``guard`` (counts held as floats), with named slots
+and the window's buffers; everything is compiled into the loop. The loop's helpers here take
+that one array and scalars: every array handed to a function, inlined or not, costs the loop a
+reference-count increment and decrement (measured: 29 of them per event made the loop 1.5x
+slower).
 """
 
 import math
@@ -34,27 +37,22 @@ import math
 from kalnav_cli.core.jit import jit, jit_cold
 from kalnav_cli.core.state import N_STATES
 from kalnav_cli.replay import records
-from kalnav_cli.replay.policy import (
-    FAIL_CONSECUTIVE, FAIL_FRACTION, FAIL_INFLATE, FAIL_MIN_GATED_S, FAIL_PROBATION_PASSES, FAIL_RECOVERY,
-    RECOVERY_INFLATE,
-)
+from kalnav_cli.replay.policy import FAIL_INFLATE, FAIL_PROBATION_PASSES, FAIL_RECOVERY, RECOVERY_INFLATE
 
 #: A peer counts as frozen after this many bit-identical repeats of its reading.
 MIN_FROZEN_REPEATS = 5
 
-#: Integer slots per sensor: status (0 active, 1 failed), gated readings in a row, readings in
-#: the window, gated readings in the window, next window slot, probation passes in a row,
-#: repeats of the same output, whether an output has been seen.
-G_STATUS, G_RUN, G_FILLED, G_WINDOW_GATED, G_RING_POS, G_PASSES, G_REPEATS, G_SEEN = range(8)
-N_GUARD_I = 8
+#: Slots of a sensor's row of ``guard``: status (:data:`ACTIVE` or :data:`FAILED`), gated
+#: readings in a row, readings in the window, gated readings in the window, next window slot,
+#: probation passes in a row, repeats of the same output, whether an output has been seen; time
+#: of the first gated reading of the current run, of the last accepted reading, last NIS, time
+#: the sensor was disabled, time its output last changed, its last output (3 components). The
+#: window's times and gated flags (0 or 1) follow, ``window_readings`` columns each.
+(G_STATUS, G_RUN, G_FILLED, G_WINDOW_GATED, G_RING_POS, G_PASSES, G_REPEATS, G_SEEN,
+ G_RUN_START, G_LAST_ACCEPT, G_LAST_NIS, G_FAILED_AT, G_CHANGED_AT, G_VALUE) = range(14)
+N_GUARD = G_VALUE + 3
 
-#: Float slots per sensor: time of the first gated reading of the current run, of the last
-#: accepted reading, last NIS, time the sensor was disabled, time its output last changed, and
-#: its last output (3 components).
-F_RUN_START, F_LAST_ACCEPT, F_LAST_NIS, F_FAILED_AT, F_CHANGED_AT, F_VALUE = range(6)
-N_GUARD_F = F_VALUE + 3
-
-ACTIVE, FAILED = range(2)
+ACTIVE, FAILED = 0.0, 1.0
 
 #: Integer and float columns of the loop's event records.
 R_KIND, R_SENSOR, R_OTHER, R_EVENT, R_CAUSE = range(5)
@@ -63,7 +61,12 @@ R_T = 0
 N_RECORD_F = 7  # t and six values
 
 
-@jit_cold
+def guard_width(window):
+    """Columns of ``guard`` for a window of ``window`` readings."""
+    return N_GUARD + 2 * window
+
+
+@jit
 def add_record(rec_i, rec_f, carry, slot, kind, sensor, other, event, cause, t, v0, v1, v2, v3, v4, v5):
     """Write one event record at row ``carry[slot]`` and advance it (the caller keeps room)."""
     n = carry[slot]
@@ -83,80 +86,79 @@ def add_record(rec_i, rec_f, carry, slot, kind, sensor, other, event, cause, t, 
 
 
 @jit
-def note_output(guard_i, guard_f, s, z, t):
-    """Track a reading's values ``z`` (shape (3,), NaN absent): count bit-identical repeats and
-    remember when the output last changed."""
-    same = guard_i[s, G_SEEN] == 1
-    for c in range(z.shape[0]):
-        old = guard_f[s, F_VALUE + c]
-        if not (z[c] == old or (math.isnan(z[c]) and math.isnan(old))):
+def note_output(guard, s, t, z0, z1, z2):
+    """Track a reading's values (NaN absent): count bit-identical repeats of the last output
+    and remember when it last changed."""
+    same = guard[s, G_SEEN] == 1.0
+    for c, z in enumerate((z0, z1, z2)):
+        old = guard[s, G_VALUE + c]
+        if not (z == old or (math.isnan(z) and math.isnan(old))):
             same = False
-        guard_f[s, F_VALUE + c] = z[c]
+        guard[s, G_VALUE + c] = z
     if same:
-        guard_i[s, G_REPEATS] += 1
+        guard[s, G_REPEATS] += 1.0
     else:
-        guard_i[s, G_REPEATS] = 0
-        guard_f[s, F_CHANGED_AT] = t
-    guard_i[s, G_SEEN] = 1
+        guard[s, G_REPEATS] = 0.0
+        guard[s, G_CHANGED_AT] = t
+    guard[s, G_SEEN] = 1.0
 
 
 @jit
-def note_outcome(guard_i, guard_f, ring_t, ring_gated, s, t, gated, nis, options):
+def note_outcome(guard, s, t, gated, nis, max_consecutive, min_gated_s, max_fraction):
     """Add a processed reading of an active sensor; returns the trip cause, 0 when none."""
-    window = ring_t.shape[1]
-    pos = guard_i[s, G_RING_POS]
-    if guard_i[s, G_FILLED] == window:
-        if ring_gated[s, pos]:
-            guard_i[s, G_WINDOW_GATED] -= 1
+    window = (guard.shape[1] - N_GUARD) // 2
+    pos = int(guard[s, G_RING_POS])
+    if guard[s, G_FILLED] == window:
+        guard[s, G_WINDOW_GATED] -= guard[s, N_GUARD + window + pos]
     else:
-        guard_i[s, G_FILLED] += 1
-    ring_gated[s, pos] = gated
-    ring_t[s, pos] = t
-    guard_i[s, G_RING_POS] = (pos + 1) % window
-    guard_f[s, F_LAST_NIS] = nis
+        guard[s, G_FILLED] += 1.0
+    guard[s, N_GUARD + pos] = t
+    guard[s, N_GUARD + window + pos] = 1.0 if gated else 0.0
+    guard[s, G_RING_POS] = pos + 1.0 if pos + 1 < window else 0.0
+    guard[s, G_LAST_NIS] = nis
     if not gated:
-        guard_i[s, G_RUN] = 0
-        guard_f[s, F_LAST_ACCEPT] = t
+        guard[s, G_RUN] = 0.0
+        guard[s, G_LAST_ACCEPT] = t
         return 0
-    guard_i[s, G_WINDOW_GATED] += 1
-    if guard_i[s, G_RUN] == 0:
-        guard_f[s, F_RUN_START] = t
-    guard_i[s, G_RUN] += 1
-    if (options[FAIL_CONSECUTIVE] > 0 and guard_i[s, G_RUN] >= options[FAIL_CONSECUTIVE]
-            and t - guard_f[s, F_RUN_START] >= options[FAIL_MIN_GATED_S]):
+    guard[s, G_WINDOW_GATED] += 1.0
+    if guard[s, G_RUN] == 0.0:
+        guard[s, G_RUN_START] = t
+    guard[s, G_RUN] += 1.0
+    if max_consecutive > 0 and guard[s, G_RUN] >= max_consecutive and t - guard[s, G_RUN_START] >= min_gated_s:
         return records.CAUSE_CONSECUTIVE
-    if guard_i[s, G_FILLED] == window and guard_i[s, G_WINDOW_GATED] > options[FAIL_FRACTION] * window:
+    if guard[s, G_FILLED] == window and guard[s, G_WINDOW_GATED] > max_fraction * window:
         return records.CAUSE_FRACTION
     return 0
 
 
 @jit
-def _span_start(guard_i, guard_f, ring_t, s, cause):
+def _span_start(guard, s, cause):
     """Start of the evidence of a trip: the run's first gated reading, or the window's oldest."""
     if cause == records.CAUSE_CONSECUTIVE:
-        return guard_f[s, F_RUN_START]
-    return ring_t[s, guard_i[s, G_RING_POS]]  # the next slot to be written holds the oldest
+        return guard[s, G_RUN_START]
+    return guard[s, N_GUARD + int(guard[s, G_RING_POS])]  # the next slot to be written holds the oldest
 
 
 @jit
-def _reset_counts(guard_i, s):
-    guard_i[s, G_RUN] = 0
-    guard_i[s, G_FILLED] = 0
-    guard_i[s, G_WINDOW_GATED] = 0
-    guard_i[s, G_RING_POS] = 0
+def _reset_counts(guard, s):
+    guard[s, G_RUN] = 0.0
+    guard[s, G_FILLED] = 0.0
+    guard[s, G_WINDOW_GATED] = 0.0
+    guard[s, G_RING_POS] = 0.0
 
 
-@jit_cold
-def matching_factor(nu, S, r_var, n):
+@jit
+def matching_factor(nu, S, sigma, comps, n):
     """The factor on P that makes each of a reading's ``n`` components one sigma off: the
     largest ``(nu_c^2 - R_c) / (H P H^T)_c`` over its components with ``H P H^T > 0`` (1 when
-    none). ``nu``, ``S`` and ``r_var`` hold the marginal prior innovations, their variances and
-    the components' R."""
+    none). ``nu`` and ``S`` hold the marginal prior innovations and their variances, ``sigma``
+    the reading's standard deviations by field, ``comps`` the fields."""
     k = 1.0
-    for c in range(n):
-        hph = S[c] - r_var[c]
+    for i in range(n):
+        r_var = sigma[comps[i]] ** 2
+        hph = S[i] - r_var
         if hph > 0.0:
-            k = max(k, (nu[c] * nu[c] - r_var[c]) / hph)
+            k = max(k, (nu[i] * nu[i] - r_var) / hph)
     return k
 
 
@@ -192,69 +194,72 @@ def _recover(P, measured_s, k_match, options, reset_variance):
 
 
 @jit_cold
-def handle_trip(cause, s, e, t, k_match, guard_i, guard_f, ring_t, measured, P, options, reset_variance,
+def handle_trip(cause, s, e, t, nu, S, sigma, comps, n, guard, measured, P, options, reset_variance,
                 rec_i, rec_f, carry, slot):
     """Judge a tripped sensor ``s`` against its peers (module docstring): disable it, or disable
     a frozen peer and recover the states ``s`` measures, or recover from a divergence; one event
-    record either way. ``k_match`` is :func:`matching_factor` of the tripping reading."""
-    since = _span_start(guard_i, guard_f, ring_t, s, cause)
+    record either way. ``nu``, ``S``, ``sigma``, ``comps`` and ``n`` describe the tripping
+    reading (:func:`matching_factor`). Called, not inlined (it is rare)."""
+    k_match = matching_factor(nu, S, sigma, comps, n)
+    since = _span_start(guard, s, cause)
     witness = -1
     frozen = -1
     for g in range(measured.shape[0]):
-        if g == s or guard_i[g, G_STATUS] != ACTIVE:
+        if g == s or guard[g, G_STATUS] != ACTIVE:
             continue
         shared = False
         for i in range(N_STATES):
             if measured[s, i] and measured[g, i]:
                 shared = True
-        if not shared or guard_i[g, G_RUN] != 0 or not guard_f[g, F_LAST_ACCEPT] >= since:
+        if not shared or guard[g, G_RUN] != 0.0 or not guard[g, G_LAST_ACCEPT] >= since:
             continue
-        if guard_i[g, G_REPEATS] >= MIN_FROZEN_REPEATS and guard_f[g, F_CHANGED_AT] <= since:
+        if guard[g, G_REPEATS] >= MIN_FROZEN_REPEATS and guard[g, G_CHANGED_AT] <= since:
             if frozen < 0:
                 frozen = g
         elif witness < 0:
             witness = g
-    run, in_window, filled = float(guard_i[s, G_RUN]), float(guard_i[s, G_WINDOW_GATED]), float(guard_i[s, G_FILLED])
+    run, in_window, filled = guard[s, G_RUN], guard[s, G_WINDOW_GATED], guard[s, G_FILLED]
     if frozen >= 0:
         # the filter followed the frozen sensor: the states s measures are off
         k = _recover(P, measured[s], k_match, options, reset_variance)
         add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, frozen, s, e, records.CAUSE_FROZEN, t,
-                   float(guard_i[frozen, G_REPEATS]), guard_f[frozen, F_VALUE], guard_f[frozen, F_CHANGED_AT], run,
-                   since, k)
-        _disable(guard_i, guard_f, frozen, t)
+                   guard[frozen, G_REPEATS], guard[frozen, G_VALUE], guard[frozen, G_CHANGED_AT], run, since, k)
+        _disable(guard, frozen, t)
         for g in range(measured.shape[0]):
-            _reset_counts(guard_i, g)
+            _reset_counts(guard, g)
     elif witness >= 0:
         add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, s, witness, e, cause, t,
-                   run, in_window, filled, guard_f[s, F_LAST_NIS], since, math.nan)
-        _disable(guard_i, guard_f, s, t)
+                   run, in_window, filled, guard[s, G_LAST_NIS], since, math.nan)
+        _disable(guard, s, t)
     else:
         k = _recover(P, measured[s], k_match, options, reset_variance)
         add_record(rec_i, rec_f, carry, slot, records.DIVERGENCE, s, -1, e, cause, t,
-                   run, in_window, filled, guard_f[s, F_LAST_NIS], since, k)
+                   run, in_window, filled, guard[s, G_LAST_NIS], since, k)
         for g in range(measured.shape[0]):
-            _reset_counts(guard_i, g)
+            _reset_counts(guard, g)
 
 
 @jit
-def _disable(guard_i, guard_f, s, t):
-    guard_i[s, G_STATUS] = FAILED
-    guard_i[s, G_PASSES] = 0
-    guard_f[s, F_FAILED_AT] = t
-    _reset_counts(guard_i, s)
+def _disable(guard, s, t):
+    guard[s, G_STATUS] = FAILED
+    guard[s, G_PASSES] = 0.0
+    guard[s, G_FAILED_AT] = t
+    _reset_counts(guard, s)
 
 
 @jit_cold
-def probation_passed(guard_i, s, passed, options):
-    """Count a probation test of failed sensor ``s``; True (and the sensor active again, its
-    counts cleared) after ``probation_passes`` passes in a row. A reading that repeats the
-    previous one bit for bit is not a pass."""
-    if passed and guard_i[s, G_REPEATS] == 0:
-        guard_i[s, G_PASSES] += 1
+def probation_test(guard, s, e, t, passed, options, rec_i, rec_f, carry, slot):
+    """Count a probation test of failed sensor ``s`` (event ``e``): after ``probation_passes``
+    passes in a row the sensor is active again, its counts cleared, with a ``sensor_reenabled``
+    record. A reading that repeats the previous one bit for bit is not a pass. Called, not
+    inlined (only failed sensors are tested)."""
+    if passed and guard[s, G_REPEATS] == 0.0:
+        guard[s, G_PASSES] += 1.0
     else:
-        guard_i[s, G_PASSES] = 0
-    if guard_i[s, G_PASSES] < options[FAIL_PROBATION_PASSES]:
-        return False
-    guard_i[s, G_STATUS] = ACTIVE
-    _reset_counts(guard_i, s)
-    return True
+        guard[s, G_PASSES] = 0.0
+    if guard[s, G_PASSES] < options[FAIL_PROBATION_PASSES]:
+        return
+    guard[s, G_STATUS] = ACTIVE
+    _reset_counts(guard, s)
+    add_record(rec_i, rec_f, carry, slot, records.SENSOR_REENABLED, s, -1, e, 0, t, guard[s, G_PASSES],
+               guard[s, G_FAILED_AT], math.nan, math.nan, math.nan, math.nan)

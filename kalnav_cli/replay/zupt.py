@@ -21,7 +21,7 @@ from 6.4 to 39."""
 
 import math
 
-from kalnav_cli.core.jit import jit
+from kalnav_cli.core.jit import jit, jit_cold
 from kalnav_cli.replay import records
 from kalnav_cli.replay.supervision import add_record
 
@@ -34,12 +34,14 @@ N_ZUPT = 4
 ZUPT_KEPT, ZUPT_ENTERED, ZUPT_LEFT = range(3)
 
 
-@jit
+@jit_cold
 def zupt_vote(zupt, speed, threshold, t, s, e, dwell_s, rec_i, rec_f, carry, slot):
     """Count the speed reading ``speed`` (m/s, >= 0) of sensor ``s`` (event ``e``) at time ``t``.
 
     Updates ``zupt`` and writes a ``zupt_start`` or ``zupt_end`` record when the mode changes;
-    returns :data:`ZUPT_ENTERED`, :data:`ZUPT_LEFT` or :data:`ZUPT_KEPT`.
+    returns :data:`ZUPT_ENTERED`, :data:`ZUPT_LEFT` or :data:`ZUPT_KEPT`. Called, not
+    inlined: the loop handles the common case itself, a reading above its threshold while not
+    in zup mode (:func:`moving`).
     """
     zupt[Z_LAST_VOTE] = t
     if speed < threshold:
@@ -51,11 +53,18 @@ def zupt_vote(zupt, speed, threshold, t, s, e, dwell_s, rec_i, rec_f, carry, slo
             add_record(rec_i, rec_f, carry, slot, records.ZUPT_START, s, -1, e, 0, t,
                        zupt[Z_QUIET_SINCE], speed, math.nan, math.nan, math.nan, math.nan)
             return ZUPT_ENTERED
-    else:
-        zupt[Z_QUIET_SINCE] = math.nan
-        if zupt[Z_ON] == 1.0:
-            zupt[Z_ON] = 0.0
-            add_record(rec_i, rec_f, carry, slot, records.ZUPT_END, s, -1, e, 0, t,
-                       zupt[Z_SINCE], speed, math.nan, math.nan, math.nan, math.nan)
-            return ZUPT_LEFT
+        return ZUPT_KEPT
+    moving(zupt, t)
+    if zupt[Z_ON] == 1.0:
+        zupt[Z_ON] = 0.0
+        add_record(rec_i, rec_f, carry, slot, records.ZUPT_END, s, -1, e, 0, t,
+                   zupt[Z_SINCE], speed, math.nan, math.nan, math.nan, math.nan)
+        return ZUPT_LEFT
     return ZUPT_KEPT
+
+
+@jit
+def moving(zupt, t):
+    """A speed reading above its threshold at ``t``: the end of any quiet run."""
+    zupt[Z_LAST_VOTE] = t
+    zupt[Z_QUIET_SINCE] = math.nan

@@ -1,6 +1,7 @@
 """Failing sensors and divergence (SPEC 11.4): simulated faults are caught, logged and survived;
 a clean run has no such event."""
 
+import dataclasses
 import json
 import math
 import os
@@ -13,6 +14,7 @@ import pytest
 
 from filter_runs import clean_drive, replay_log
 from kalnav_cli.alterations import parse_alterations
+from kalnav_cli.config import load_config
 from kalnav_cli.core.angles import wrap
 from kalnav_cli.core.state import N_STATES, V, YAW
 from kalnav_cli.replay import records
@@ -25,6 +27,8 @@ from kalnav_cli.truth import state_errors, truth_at
 from test_engine import sensor_table
 
 SAMPLE_LOGS = Path(__file__).resolve().parent.parent / "sample_logs"
+#: The ``[filter.failure]`` defaults as loop_options takes them.
+DEFAULT_FAILURE = dataclasses.asdict(load_config(None).filter.failure)
 FAILURE_KINDS = ("sensor_failed", "sensor_reenabled", "divergence", "pitch_clamped")
 
 
@@ -117,12 +121,32 @@ def test_single_gps_jumps_of_100_m_are_gated_and_nothing_is_disabled(folder):
     assert run.horizontal_error(truth).max() < 3.0
 
 
-def test_a_lone_gps_that_stays_100_m_off_wins_after_the_trip_and_the_track_comes_back(folder):
-    """A 12 s step of 100 m (a multipath episode): the one position sensor cannot be judged, so
-    after 5 fixes the filter yields to it (divergence), and yields back when the step ends."""
+def test_a_lone_gps_that_jumps_100_m_for_12_s_is_disabled_and_taken_back(folder):
+    """A 12 s step of 100 m (a multipath episode) right after accepted fixes: the one position
+    sensor has no peer to judge it, but a filter cannot drift 100 m in the 1 s between two fixes,
+    so after 5 gated fixes the GPS is disabled as a jump; from 30 s later its fixes, back on the
+    truth, are tested and it returns. The track never follows the step."""
     truth = clean_drive().truth
     log = faults.step_bias(faults.step_bias(clean_drive().log, "gps", "x", 100.0, 100.0), "gps", "x", 112.0, -100.0)
     run = replay_log(folder / "step", log)
+    failed, back = run.kinds(*FAILURE_KINDS)
+    assert (failed["kind"], failed["sensor"], failed["cause"], failed["t"]) == ("sensor_failed", "gps", "jump", 104.0)
+    assert failed["other"] is None and failed["evidence"]["since_t"] == 100.0
+    assert failed["evidence"]["last_accepted_t"] == 99.0 and failed["evidence"]["first_nis"] > 1000
+    assert "it jumped; 5 readings in a row gated since t = 100.00 s" in failed["message"]
+    assert "only 1.00 s after an accepted reading" in failed["message"]
+    assert (back["kind"], back["sensor"], back["t"]) == ("sensor_reenabled", "gps", 143.0)
+    t, reason = run.ledger("gps")
+    assert set(reason[(t > 104) & (t <= 143)]) == {"sensor_failed"}
+    assert run.horizontal_error(truth).max() < 3.0
+
+
+def test_a_lone_gps_step_is_followed_when_the_jump_test_is_off(folder):
+    """``jump_nis = 0``: the lone sensor cannot be judged, so the filter yields to it after 5
+    fixes (divergence) and yields back when the step ends."""
+    truth = clean_drive().truth
+    log = faults.step_bias(faults.step_bias(clean_drive().log, "gps", "x", 100.0, 100.0), "gps", "x", 112.0, -100.0)
+    run = replay_log(folder / "step_followed", log, ["filter.failure.jump_nis=0"])
     first, second = run.kinds(*FAILURE_KINDS)
     assert (first["kind"], first["sensor"], first["t"]) == ("divergence", "gps", 104.0)
     assert first["states"] == ["x", "y", "z"] and first["recovery"] == "inflate" and first["factor"] > 100
@@ -163,7 +187,6 @@ def test_the_doppler_alone_no_longer_locks_itself_out(folder):
 def test_the_hilly_sample_recovers_from_its_post_outage_gps_lock_out():
     """GPS is out from 600 s to 720 s; afterwards the filter is too sure of its position and
     gated the first fixes. The lock-out is a divergence of the position."""
-    from kalnav_cli.config import load_config
     from kalnav_cli.pipeline import prepare_replay
 
     log = [SAMPLE_LOGS / "hilly" / "log.parquet"]
@@ -196,8 +219,8 @@ def test_a_sensor_gated_half_the_time_trips_on_the_fraction():
     z[:, 0] = 5.0 + np.random.default_rng(3).normal(0.0, 0.01, n)
     z[(s == 1) & (np.arange(n) % 4 == 1), 0] = 6.0
     sigma = np.where(np.isnan(z), np.nan, 0.02)
-    failure = {"max_consecutive_gated": 5, "min_gated_s": 0.0, "window_readings": 10, "max_gated_fraction": 0.4,
-               "recovery": "inflate", "inflate_factor": 10.0, "probation_s": 0.0, "probation_passes": 1}
+    failure = {**DEFAULT_FAILURE, "min_gated_s": 0.0, "window_readings": 10, "max_gated_fraction": 0.4,
+               "probation_s": 0.0, "probation_passes": 1}
     out = _run_encoders(t, s, z, sigma, specs, failure)
     (failed,) = filter_event_records(out, ["a", "b"])
     assert (failed["sensor"], failed["other"], failed["cause"]) == ("b", "a", "gated_fraction")
@@ -227,9 +250,7 @@ def test_recoveries_scale_only_the_measured_states_and_keep_p_positive_semi_defi
     P = A @ A.T + np.eye(N_STATES)
     measured = np.zeros(N_STATES, dtype=bool)
     measured[:3] = True
-    options = loop_options(failure={"max_consecutive_gated": 5, "min_gated_s": 2.0, "window_readings": 50,
-                                    "max_gated_fraction": 0.5, "recovery": "inflate", "inflate_factor": 10.0,
-                                    "probation_s": 30.0, "probation_passes": 10})
+    options = loop_options(failure=DEFAULT_FAILURE)
     inflated = P.copy()
     assert _recover(inflated, measured, 4.0, options, np.ones(N_STATES)) == 10.0  # the floor
     D = np.diag(np.where(measured, math.sqrt(10.0), 1.0))

@@ -51,6 +51,8 @@ class FailureConfig:
     min_gated_s: float
     window_readings: int
     max_gated_fraction: float
+    jump_nis: float
+    jump_gap_s: float
     recovery: str
     inflate_factor: float
     probation_s: float

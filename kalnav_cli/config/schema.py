@@ -168,6 +168,13 @@ FILTER_FAILURE = Table("filter.failure", "Failing sensors and divergence (SPEC 1
     Key("max_gated_fraction", NUMBER, 0.5,
         "A sensor trips when more than this fraction of its last window_readings were gated; 1 turns "
         "this test off.", "", Range(0, 1, low_open=True)),
+    Key("jump_nis", NUMBER, 100.0,
+        "A lone sensor (no peer passed) whose run of gated readings began with a NIS of at least this, "
+        "within jump_gap_s of its last accepted reading, jumped: it is disabled, not followed (a filter "
+        "cannot drift that far between two readings); 0 turns this test off.", "", ge(0)),
+    Key("jump_gap_s", NUMBER, 3.0,
+        "The longest time from a sensor's last accepted reading to its first gated one that can show a "
+        "jump (a reading interval or two; after a longer gap the filter may have drifted).", "s", ge(0)),
     Key("recovery", CHOICE, "inflate",
         "What a divergence does: inflate multiplies P by inflate_factor; reinitialise gives the states "
         "the tripped sensor measures their [filter.initial] variances (cross-covariances zero), so "

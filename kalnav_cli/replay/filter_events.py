@@ -11,7 +11,9 @@ event kind carries in ``values[0..5]``:
 ``sensor_failed``  gated readings in a row, gated in the window, window readings, last NIS,
                    start of the evidence (s); cause ``frozen_output``: repeats, frozen value
                    (first component), time the output last changed, the other sensor's gated
-                   readings in a row, start of its run, recovery factor
+                   readings in a row, start of its run, recovery factor; cause ``jump``: gated
+                   readings in a row, NIS of the first, time of the last accepted reading, last
+                   NIS, start of the run
 ``sensor_reenabled`` probation passes in a row, time the sensor was disabled
 ``divergence``     as ``sensor_failed``, then the recovery factor k
 ``pitch_clamped``  clamps in the run, pitch before the first clamp (rad), limit (rad)
@@ -72,7 +74,8 @@ def filter_event_records(out, sensor_names) -> list:
             _close_zupt(open_zupt, t, sensor)
             open_zupt = None
         elif kind == records.SENSOR_DISABLED:
-            result.append(_failed(t, sensor, other, cause, v, _states(out, events["other"][k])))
+            judged = events["other"][k] if events["other"][k] >= 0 else events["sensor"][k]
+            result.append(_failed(t, sensor, other, cause, v, _states(out, judged)))
         elif kind == records.SENSOR_REENABLED:
             result.append({"kind": "sensor_reenabled", "t": t, "sensor": sensor, "passes": int(v[0]),
                            "disabled_at_t": v[1],
@@ -117,15 +120,24 @@ def _gate_text(v, cause) -> str:
     return f"{int(v[0])} readings in a row gated since t = {v[4]:.2f} s (last NIS {v[3]:.1f})"
 
 
-def _failed(t, sensor, other, cause, v, other_states) -> dict:
+def _failed(t, sensor, other, cause, v, states) -> dict:
+    """A ``sensor_failed`` record; ``states``: those of the other sensor (``frozen_output``: the
+    ones recovered) or, with no other sensor (``jump``), the sensor's own."""
     record = {"kind": "sensor_failed", "t": t, "sensor": sensor, "cause": cause, "other": other}
     if cause == "frozen_output":
         record["evidence"] = {"repeats": int(v[0]), "frozen_value": v[1], "frozen_since_t": v[2],
                               "other_gated_in_a_row": int(v[3]), "other_gated_since_t": v[4], "recovery_factor": v[5]}
         record["message"] = (f"sensor '{sensor}' disabled at t = {t:.2f} s: its output has been frozen at {v[1]:.6g} "
                              f"since t = {v[2]:.2f} s ({int(v[0])} repeats) while '{other}' was gated {int(v[3])} "
-                             f"times in a row since t = {v[4]:.2f} s; {', '.join(other_states)} recovered "
+                             f"times in a row since t = {v[4]:.2f} s; {', '.join(states)} recovered "
                              f"(variance x{v[5]:.3g})")
+    elif cause == "jump":
+        record["evidence"] = {"gated_in_a_row": int(v[0]), "first_nis": v[1], "last_accepted_t": v[2],
+                              "last_nis": v[3], "since_t": v[4]}
+        record["message"] = (f"sensor '{sensor}' disabled at t = {t:.2f} s: it jumped; {int(v[0])} readings in a "
+                             f"row gated since t = {v[4]:.2f} s, the first with NIS {v[1]:.1f} only "
+                             f"{v[4] - v[2]:.2f} s after an accepted reading (last NIS {v[3]:.1f}), and no other "
+                             f"sensor measuring {', '.join(states)} passed")
     else:
         record["evidence"] = _evidence(v)
         record["message"] = f"sensor '{sensor}' disabled at t = {t:.2f} s: {_gate_text(v, cause)} while '{other}' passed"

@@ -32,8 +32,8 @@ ZUPT_WITHHELD_TYPES = ("encoder", "doppler", "steering")
 #: Slots of the options vector.
 (ZUPT_ON, ZUPT_DWELL_S, ZUPT_VAR_V, ZUPT_VAR_WZ,
  FAIL_ON, FAIL_CONSECUTIVE, FAIL_MIN_GATED_S, FAIL_WINDOW, FAIL_FRACTION, FAIL_RECOVERY, FAIL_INFLATE,
- FAIL_PROBATION_S, FAIL_PROBATION_PASSES, CONTROL_TAU_S, PITCH_LIMIT_RAD) = range(15)
-N_OPTIONS = 15
+ FAIL_PROBATION_S, FAIL_PROBATION_PASSES, FAIL_JUMP_NIS, FAIL_JUMP_GAP_S, CONTROL_TAU_S, PITCH_LIMIT_RAD) = range(17)
+N_OPTIONS = 17
 
 #: Divergence recoveries (``filter.failure.recovery``).
 RECOVERY_INFLATE, RECOVERY_REINITIALISE = range(2)
@@ -52,7 +52,8 @@ def loop_options(zupt=None, failure=None, control_tau_s=0.0, pitch_limit_deg=PIT
         ``dwell_s``, ``sigma_speed_mps``, ``sigma_yaw_rate_degps`` (``[filter.zupt]``); None
         turns zero-velocity updates off.
     failure : mapping or None
-        ``max_consecutive_gated``, ``min_gated_s``, ``window_readings``, ``max_gated_fraction``, ``recovery``
+        ``max_consecutive_gated``, ``min_gated_s``, ``window_readings``, ``max_gated_fraction``,
+        ``jump_nis``, ``jump_gap_s``, ``recovery``
         (a name of :data:`RECOVERY_NAMES`), ``inflate_factor``, ``probation_s``,
         ``probation_passes`` (``[filter.failure]``); None turns the failure check off.
     control_tau_s : float
@@ -76,6 +77,8 @@ def loop_options(zupt=None, failure=None, control_tau_s=0.0, pitch_limit_deg=PIT
         options[FAIL_INFLATE] = failure["inflate_factor"]
         options[FAIL_PROBATION_S] = failure["probation_s"]
         options[FAIL_PROBATION_PASSES] = failure["probation_passes"]
+        options[FAIL_JUMP_NIS] = failure["jump_nis"]
+        options[FAIL_JUMP_GAP_S] = failure["jump_gap_s"]
     else:
         options[FAIL_WINDOW] = 1.0  # the loop's window buffers keep one column
     options[CONTROL_TAU_S] = control_tau_s

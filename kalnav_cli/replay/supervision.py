@@ -13,9 +13,13 @@ measuring one of the same states, :data:`~kalnav_cli.replay.policy.MEASURED_STAT
   span (the same value, bit for bit, for at least :data:`MIN_FROZEN_REPEATS` readings, since
   before the span began): then the frozen peer is the one disabled, because a filter that
   follows a stuck sensor gates the healthy one, and the states it corrupted are recovered;
-* no peer passed: the filter has diverged in those states (a lone sensor cannot be judged
-  against the filter it pulls), and it recovers as configured, by inflating P or by
-  re-initialising those states; no sensor is disabled.
+* no peer passed, but the sensor *jumped*: its run of gated readings began within
+  ``jump_gap_s`` of an accepted reading, with a NIS of at least ``jump_nis``. The filter cannot
+  have drifted that far between two readings, so the sensor is disabled (cause ``jump``), not
+  followed;
+* no peer passed otherwise: the filter has diverged in those states (a lone sensor cannot be
+  judged against the filter it pulls, for example after an outage), and it recovers as
+  configured, by inflating P or by re-initialising those states; no sensor is disabled.
 
 A recovery works on the states the tripped sensor measures, with a factor large enough for the
 tripping reading to be one sigma off (:func:`matching_factor`), at least ``inflate_factor``;
@@ -37,7 +41,9 @@ import math
 from kalnav_cli.core.jit import jit, jit_cold
 from kalnav_cli.core.state import N_STATES
 from kalnav_cli.replay import records
-from kalnav_cli.replay.policy import FAIL_INFLATE, FAIL_PROBATION_PASSES, FAIL_RECOVERY, RECOVERY_INFLATE
+from kalnav_cli.replay.policy import (
+    FAIL_INFLATE, FAIL_JUMP_GAP_S, FAIL_JUMP_NIS, FAIL_PROBATION_PASSES, FAIL_RECOVERY, RECOVERY_INFLATE,
+)
 
 #: A peer counts as frozen after this many bit-identical repeats of its reading.
 MIN_FROZEN_REPEATS = 5
@@ -45,11 +51,12 @@ MIN_FROZEN_REPEATS = 5
 #: Slots of a sensor's row of ``guard``: status (:data:`ACTIVE` or :data:`FAILED`), gated
 #: readings in a row, readings in the window, gated readings in the window, next window slot,
 #: probation passes in a row, repeats of the same output, whether an output has been seen; time
-#: of the first gated reading of the current run, of the last accepted reading, last NIS, time
-#: the sensor was disabled, time its output last changed, its last output (3 components). The
-#: window's times and gated flags (0 or 1) follow, ``window_readings`` columns each.
+#: of the first gated reading of the current run and its NIS, time of the last accepted
+#: reading, last NIS, time the sensor was disabled, time its output last changed, its last
+#: output (3 components). The window's times and gated flags (0 or 1) follow,
+#: ``window_readings`` columns each.
 (G_STATUS, G_RUN, G_FILLED, G_WINDOW_GATED, G_RING_POS, G_PASSES, G_REPEATS, G_SEEN,
- G_RUN_START, G_LAST_ACCEPT, G_LAST_NIS, G_FAILED_AT, G_CHANGED_AT, G_VALUE) = range(14)
+ G_RUN_START, G_RUN_NIS, G_LAST_ACCEPT, G_LAST_NIS, G_FAILED_AT, G_CHANGED_AT, G_VALUE) = range(15)
 N_GUARD = G_VALUE + 3
 
 ACTIVE, FAILED = 0.0, 1.0
@@ -123,6 +130,7 @@ def note_outcome(guard, s, t, gated, nis, max_consecutive, min_gated_s, max_frac
     guard[s, G_WINDOW_GATED] += 1.0
     if guard[s, G_RUN] == 0.0:
         guard[s, G_RUN_START] = t
+        guard[s, G_RUN_NIS] = nis
     guard[s, G_RUN] += 1.0
     if max_consecutive > 0 and guard[s, G_RUN] >= max_consecutive and t - guard[s, G_RUN_START] >= min_gated_s:
         return records.CAUSE_CONSECUTIVE
@@ -197,7 +205,8 @@ def _recover(P, measured_s, k_match, options, reset_variance):
 def handle_trip(cause, s, e, t, nu, S, sigma, comps, n, guard, measured, P, options, reset_variance,
                 rec_i, rec_f, carry, slot):
     """Judge a tripped sensor ``s`` against its peers (module docstring): disable it, or disable
-    a frozen peer and recover the states ``s`` measures, or recover from a divergence; one event
+    a frozen peer and recover the states ``s`` measures, or disable a lone sensor that jumped,
+    or recover from a divergence; one event
     record either way. ``nu``, ``S``, ``sigma``, ``comps`` and ``n`` describe the tripping
     reading (:func:`matching_factor`). Called, not inlined (it is rare)."""
     k_match = matching_factor(nu, S, sigma, comps, n)
@@ -231,12 +240,27 @@ def handle_trip(cause, s, e, t, nu, S, sigma, comps, n, guard, measured, P, opti
         add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, s, witness, e, cause, t,
                    run, in_window, filled, guard[s, G_LAST_NIS], since, math.nan)
         _disable(guard, s, t)
+    elif _jumped(guard, s, options):
+        add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, s, -1, e, records.CAUSE_JUMP, t,
+                   run, guard[s, G_RUN_NIS], guard[s, G_LAST_ACCEPT], guard[s, G_LAST_NIS], guard[s, G_RUN_START],
+                   math.nan)
+        _disable(guard, s, t)
     else:
         k = _recover(P, measured[s], k_match, options, reset_variance)
         add_record(rec_i, rec_f, carry, slot, records.DIVERGENCE, s, -1, e, cause, t,
                    run, in_window, filled, guard[s, G_LAST_NIS], since, k)
         for g in range(measured.shape[0]):
             _reset_counts(guard, g)
+
+
+@jit
+def _jumped(guard, s, options):
+    """Whether tripped sensor ``s`` jumped: its run of gated readings began with a NIS of at
+    least ``jump_nis`` (when that is > 0) at most ``jump_gap_s`` after its last accepted
+    reading (NaN, never, compares false)."""
+    gap = guard[s, G_RUN_START] - guard[s, G_LAST_ACCEPT]
+    return (options[FAIL_JUMP_NIS] > 0.0 and guard[s, G_RUN] > 0.0 and guard[s, G_RUN_NIS] >= options[FAIL_JUMP_NIS]
+            and gap <= options[FAIL_JUMP_GAP_S])
 
 
 @jit

@@ -37,14 +37,22 @@ from kalnav_cli.sim import SCENARIOS, simulate
 BENCH_SENSORS = ("encoder", "steering", "ahrs", "gps")
 BENCH_PREDICT_STEP_S = 0.01
 
-#: A child process that replays a log and reports its own wall time and peak memory.
+#: A child process that replays a log and reports its own wall time and peak memory. The peak
+#: is the process's own high-water mark (``VmHWM``): on Linux ``ru_maxrss`` of a child started
+#: by (v)fork and exec keeps the parent's resident size at the fork, here the bench's own loaded
+#: log, so it read about 1 GiB whatever the replay used.
 _CHILD = """
 import json, resource, sys, time
 t0 = time.perf_counter()
 from kalnav_cli.pipeline import replay_to_folder
 replay_to_folder([sys.argv[1]], sys.argv[3], sys.argv[2], fmt=sys.argv[4], force=True)
-print(json.dumps({"wall_s": time.perf_counter() - t0,
-                  "peak_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+wall_s = time.perf_counter() - t0
+try:
+    with open("/proc/self/status") as status:
+        peak_kib = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+except (OSError, StopIteration):
+    peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+print(json.dumps({"wall_s": wall_s, "peak_mib": peak_kib / 1024}))
 """
 
 

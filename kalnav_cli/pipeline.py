@@ -29,6 +29,7 @@ from kalnav_cli.errors import KalnavError
 from kalnav_cli.health import assess_health
 from kalnav_cli.initialisation import initial_estimate
 from kalnav_cli.io.logs import read_logs
+from kalnav_cli.io.tables import return_freed_memory
 from kalnav_cli.io.writers import RunWriter, write_run
 from kalnav_cli.models.dispatch import MAX_PARAMS, MODEL_MODULES, sensor_parameters
 from kalnav_cli.models.registry import ALL_FIELDS, MAX_FIELDS, SENSOR_TYPES
@@ -274,6 +275,7 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
         np.diag(initial_state(config)[1]),
     )
     recorded_init = None if config.filter.init == "absolute" else init.record
+    return_freed_memory()  # what reading and ordering freed
     return PreparedReplay(log, sensors, sensor_index, event_z, order, arguments, altered.record, recorded_init,
                           int(event_rows.sum()))
 
@@ -347,6 +349,7 @@ def _run(prepared, config, command_line, progress, emit):
     log = prepared.log
     sink = _TableSink(prepared, emit)
     out = run_filter(*prepared.loop_arguments, progress, sink=sink)
+    return_freed_memory()  # the loop's chunk buffers and table rows
     if progress is not None:
         progress(1.0)
     if out["status"] != records.STATUS_OK:

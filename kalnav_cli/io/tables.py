@@ -6,6 +6,7 @@ cell or the text ``nan`` is absent (NaN), a number is a number, anything else is
 names the file, the row and the column.
 """
 
+import ctypes
 import hashlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,22 @@ from kalnav_cli.errors import LogFormatError
 # is reused by the arrays made from it (Arrow's own pool keeps it: a 10-hour log then peaked
 # about 200 MB higher).
 pa.set_memory_pool(pa.system_memory_pool())
+
+# The C library's ``malloc_trim`` where there is one (glibc), else None.
+_MALLOC_TRIM = getattr(ctypes.CDLL(None), "malloc_trim", None)
+
+
+def return_freed_memory() -> None:
+    """Give the C heap's free pages back to the system (glibc ``malloc_trim(0)``; nothing
+    where the C library has no such call).
+
+    Called at the end of a replay's phases. glibc keeps freed blocks below its mmap threshold,
+    which rises to 32 MiB once large arrays have been freed, in the process: after reading a
+    10-hour log about 490 MiB of it stayed resident, and the run peaked at 2.2 GiB instead of
+    1.8 GiB.
+    """
+    if _MALLOC_TRIM is not None:
+        _MALLOC_TRIM(0)
 
 #: Input format of each supported file extension (compared in lower case).
 FORMATS = {".csv": "csv", ".parquet": "parquet", ".pq": "parquet"}

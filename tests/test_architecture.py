@@ -36,6 +36,7 @@ RULES = {
     },
     "truth.py": {"numpy", "kalnav_cli.core"},
     "alterations.py": {"numpy", "kalnav_cli.errors"},
+    "calibration": {"numpy", "kalnav_cli.calibration", "kalnav_cli.core", "kalnav_cli.models.registry", "kalnav_cli.errors"},
     "initialisation.py": {"numpy", "kalnav_cli.core", "kalnav_cli.models"},
     "plots": {
         "numpy", "matplotlib", "kalnav_cli.io", "kalnav_cli.core", "kalnav_cli.truth",

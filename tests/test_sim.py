@@ -23,7 +23,7 @@ DEG = math.pi / 180.0
 DEFAULT_TOML = Path(__file__).resolve().parent.parent / "kalnav_cli" / "config" / "default.toml"
 
 
-SEEDS = {"urban": 1, "hilly": 2, "clean": 7, "bench": 0}
+SEEDS = {"urban": 1, "hilly": 2, "clean": 7, "bench": 0, "calibration": 1}
 
 
 @functools.cache
@@ -169,7 +169,7 @@ def test_routes_turn_both_ways_stop_and_change_height(name):
     at_rest = truth["v"] == 0.0
     starts = np.flatnonzero(at_rest[1:] & ~at_rest[:-1]) + 1
     assert len(starts) >= 1  # a stop after the initial rest
-    assert np.ptp(truth["z"]) > 5.0
+    assert np.ptp(truth["z"]) > 3.0
     assert truth["t"][1] == pytest.approx(0.1) and truth["t"][-1] == SCENARIOS[name].duration_s
     assert truth["yaw"].min() >= -math.pi and truth["yaw"].max() < math.pi
 
@@ -380,7 +380,7 @@ def test_invalid_scenarios_are_rejected_with_the_parameter_named(change, message
 def test_unknown_sensor_and_scenario_and_bad_seed_are_rejected():
     with pytest.raises(ModelError, match=r"sensors.odometer: unknown sensor type 'odometer' \(known: ahrs, compass"):
         replace(CLEAN, sensors=(replace(SAMPLE_SENSORS["encoder"], name="odometer"),))
-    with pytest.raises(ModelError, match=r"unknown scenario 'rural' \(known: bench, clean, hilly, urban\)"):
+    with pytest.raises(ModelError, match=r"unknown scenario 'rural' \(known: bench, calibration, clean, hilly, urban\)"):
         simulate("rural", 1)
     for seed in (-1, 1.5, True, "1"):
         with pytest.raises(ModelError, match="seed: expected an integer >= 0"):

@@ -32,8 +32,9 @@ FIELD_UNITS = {
 class SensorSpec:
     """One simulated sensor: schedule, noise and injected errors.
 
-    A reading is ``z = (1 + scale_error) * truth + bias_si + n`` with ``n`` Gaussian of standard
-    deviation ``max(sigma_si, sigma_scale_factor * |truth|)`` per field; a random subset of
+    A reading is ``z = (1 + scale_error) * truth + bias_si + cubic_error * truth^3 + dev(psi) + n``
+    (``dev`` on a yaw field only; both extra terms zero by default) with ``n`` Gaussian of
+    standard deviation ``max(sigma_si, sigma_scale_factor * |truth|)`` per field; a random subset of
     ``round(outlier_fraction * scheduled)`` readings carries a gross error (size uniform in
     ``outlier_size_si``, direction uniform); angle fields are wrapped to [-pi, pi). A random
     subset of ``round(dropout_fraction * scheduled)`` readings is dropped, and every reading
@@ -56,6 +57,13 @@ class SensorSpec:
         Scale-factor error, dimensionless (0.005 = reads 0.5% high).
     bias_si : tuple of float
         Constant bias per field, SI units.
+    cubic_error : float
+        Odd nonlinearity ``cubic_error * truth^3`` added to every field (1 / SI unit^2; a
+        steering linkage: 1/rad^2). 0 adds nothing.
+    deviation_si : tuple of float
+        Compass deviation of the yaw field (compass, ahrs) as Fourier coefficients
+        ``(a1, b1, a2, b2, ...)`` (rad): ``dev(psi) = sum_k a_k cos(k psi) + b_k sin(k psi)`` at the
+        true yaw psi (the constant term is ``bias_si``). Empty adds nothing.
     dropout_fraction : float
         Fraction of the scheduled readings that are missing, in [0, 1].
     outlier_fraction : float
@@ -77,6 +85,8 @@ class SensorSpec:
     sigma_scale_factor: float = 0.0
     scale_error: float = 0.0
     bias_si: tuple = ()
+    cubic_error: float = 0.0
+    deviation_si: tuple = ()
     dropout_fraction: float = 0.0
     outlier_fraction: float = 0.0
     outlier_size_si: tuple = (0.0, 0.0)
@@ -202,6 +212,8 @@ def _check_sensor(scenario: Scenario, spec: SensorSpec, n_stops: int) -> None:
     for attr, values in (("sigma_si", spec.sigma_si), ("bias_si", spec.bias)):
         if len(values) != spec.dim:
             raise ModelError(f"{key}.{attr}: expected one value per field ({fields}), got {len(values)}")
+    if spec.deviation_si and ("yaw" not in SENSOR_TYPES[spec.name].fields or len(spec.deviation_si) % 2):
+        raise ModelError(f"{key}.deviation_si: only for a sensor with a yaw field, as pairs (a1, b1, a2, b2, ...)")
     if not all(s > 0 for s in spec.sigma_si):
         raise ModelError(f"{key}.sigma_si: must be > 0, got {spec.sigma_si}")
     for attr in ("dropout_fraction", "outlier_fraction"):

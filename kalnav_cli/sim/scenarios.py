@@ -1,4 +1,8 @@
-"""The built-in scenarios (``urban``, ``hilly``, ``clean``) and the sample vehicle's sensors.
+"""The built-in scenarios (``urban``, ``hilly``, ``clean``, ``bench``, ``calibration``) and the
+sample vehicle's sensors.
+
+:data:`CALIBRATION` is the calibration test drive: full circles both ways, stops, and the known
+errors of the calibration issue.
 
 The sensor rates and noise of :data:`SAMPLE_SENSORS` are those of the sample vehicle in the
 built-in default config (``kalnav_cli/config/default.toml``); a test keeps the two equal.
@@ -202,5 +206,49 @@ BENCH = Scenario(
     grid_rate_hz=200.0,
 )
 
+#: The calibration test drive (issue 5): a full circle each way, quarter turns both ways, three
+#: stops, mild hills; encoder +3%, Doppler -2%, steering bias 1.5 deg, scale 0.95 and a cubic
+#: -1.0/rad^2, compass bias 4 deg with a two-harmonic deviation, gyro bias 0.5 deg/s, AHRS
+#: biases; the usual dropouts and outliers. A 200 Hz grid keeps it quick to make.
+CALIBRATION = Scenario(
+    name="calibration",
+    duration_s=420.0,
+    legs=(
+        stop(20.0),
+        straight(300.0, 12.0),
+        turn(360.0, 180.0, 6.0),
+        straight(250.0, 12.0),
+        turn(90.0, 38.0, 5.0),
+        straight(300.0, 13.0),
+        stop(20.0),
+        straight(250.0, 12.0),
+        turn(-360.0, 180.0, 6.0),
+        straight(300.0, 12.0),
+        turn(-90.0, 38.0, 5.0),
+        straight(300.0, 13.0),
+        turn(35.0, 150.0, 10.0),
+        straight(200.0, 12.0),
+        stop(15.0),
+        straight(300.0, 13.0),
+        turn(-90.0, 38.0, 5.0),
+        straight(250.0, 12.0),
+    ),
+    pitch_waves=(Wave(1.0, 700.0),),
+    roll_waves=(Wave(0.3, 190.0),),
+    vehicle=SAMPLE_VEHICLE,
+    sensors=sensors_with(
+        _realistic_errors(
+            encoder={"scale_error": 0.03},
+            doppler={"scale_error": -0.02},
+            steering={"scale_error": -0.05, "bias_si": (1.5 * _DEG,), "cubic_error": -1.0},
+            gyro={"bias_si": (0.5 * _DEG,)},
+            compass={"bias_si": (4.0 * _DEG,), "deviation_si": (2.0 * _DEG, -1.5 * _DEG, 1.0 * _DEG, 0.8 * _DEG)},
+            ahrs={"bias_si": (0.3 * _DEG, -0.2 * _DEG, 1.0 * _DEG)},
+            survey={"at_stops": (1, 2)},
+        )
+    ),
+    grid_rate_hz=200.0,
+)
+
 #: Built-in scenarios by name.
-SCENARIOS = {scenario.name: scenario for scenario in (URBAN, HILLY, CLEAN, BENCH)}
+SCENARIOS = {scenario.name: scenario for scenario in (URBAN, HILLY, CLEAN, BENCH, CALIBRATION)}

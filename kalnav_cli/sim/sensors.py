@@ -5,8 +5,9 @@ encoder, doppler: V · steering: road-wheel angle alpha · gyro: w_b[2] · compa
 ahrs: (theta, phi, psi) · gps: r + R_b2n a (antenna at lever arm a) · survey: r.
 
 A reading is ``z = (1 + scale_error) * truth + bias + n`` (:class:`~kalnav_cli.sim.scenario.SensorSpec`),
-plus an occasional outlier; angle fields are wrapped to [-pi, pi). The Doppler radar reports
-the raw along-beam speed ``z' cos(slant)``, where ``z'`` is that corrected ground speed.
+plus the optional cubic nonlinearity and compass deviation, plus an occasional outlier; angle
+fields are wrapped to [-pi, pi). The Doppler radar reports the raw along-beam speed
+``z' cos(slant)``, where ``z'`` is that corrected ground speed.
 """
 
 from dataclasses import dataclass
@@ -74,6 +75,18 @@ def true_values(name: str, truth, index: np.ndarray, vehicle) -> np.ndarray:
     return position
 
 
+def deviation(yaw_rad: np.ndarray, coefficients) -> np.ndarray:
+    """Compass deviation ``sum_k a_k cos(k psi) + b_k sin(k psi)`` (rad) at yaw ``psi`` (rad, shape (n,)).
+
+    ``coefficients`` is ``(a1, b1, a2, b2, ...)`` in rad.
+    """
+    total = np.zeros_like(yaw_rad)
+    for k, (a, b) in enumerate(zip(coefficients[::2], coefficients[1::2]), start=1):
+        # dev += a_k cos(k psi) + b_k sin(k psi)
+        total += a * np.cos(k * yaw_rad) + b * np.sin(k * yaw_rad)
+    return total
+
+
 def simulate_sensor(scenario, spec, truth, rng: np.random.Generator) -> Readings:
     """Readings of one sensor.
 
@@ -102,6 +115,12 @@ def simulate_sensor(scenario, spec, truth, rng: np.random.Generator) -> Readings
     sigma = np.maximum(np.array(spec.sigma_si), spec.sigma_scale_factor * np.abs(truth_values))
     # z = (1 + scale_error) truth + bias + n
     values = (1.0 + spec.scale_error) * truth_values + np.array(spec.bias) + sigma * noise
+    if spec.cubic_error:
+        # z += c3 truth^3
+        values += spec.cubic_error * truth_values**3
+    if spec.deviation_si:
+        yaw = SENSOR_TYPES[spec.name].fields.index("yaw")
+        values[:, yaw] += deviation(truth_values[:, yaw], spec.deviation_si)
     is_outlier = outlier_rank < round(spec.outlier_fraction * k)
     # gross error of the drawn size in a uniformly random direction of the field space
     unit = outlier_direction / np.linalg.norm(outlier_direction, axis=1, keepdims=True)

@@ -1,0 +1,284 @@
+"""Batch least-squares calibration of a log's sensors, in the spirit of seed 16.1: a reference
+against each raw reading, bias and scale (and a curve) fitted, the residual misfit becoming the
+sensor's sigma, and what the log cannot determine reported instead of guessed.
+
+``calibrate_readings(readings, sensors, wheelbase_m, reference=None)`` returns a
+:class:`Calibration`. The references, raw sensors first:
+
+=================  =====================================================  ========================
+sensor             reference                                              falls back to
+=================  =====================================================  ========================
+gyro bias          zero rate at rest (rest from the first speed sensor)   reference speed for rest
+encoder scale      GPS (else >= 3 survey) positions vs the track dead-   reference yaw for the
+                   reckoned from the encoder and the gyro heading         heading
+doppler scale      encoder speed (times the encoder's scale)              GPS/survey as an encoder
+steering           atan(L wz / v): gyro wz, scale-corrected speed         reference wz and v
+compass, AHRS yaw  gyro heading turned to absolute yaw by the GPS         reference yaw
+                   alignment
+AHRS pitch, roll   the reference attitude at rest                         none: not determined
+time offsets       the fits above over time shifts (encoder and gyro      -
+                   are the reference clocks)
+=================  =====================================================  ========================
+
+numpy only; no files.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from kalnav_cli.calibration.alignment import align
+from kalnav_cli.calibration.estimates import Calibration, Estimate, undetermined
+from kalnav_cli.calibration.heading import HARMONICS, deviation_fit
+from kalnav_cli.calibration.lsq import time_blocks
+from kalnav_cli.calibration.motion import (
+    Series,
+    dead_reckon,
+    field_series,
+    gyro_heading,
+    rest_intervals,
+)
+from kalnav_cli.calibration.observability import (
+    ALIGN_WINDOW_S,
+    MIN_SURVEY_POINTS,
+    MIN_WINDOW_FIXES,
+)
+from kalnav_cli.calibration.rest import no_attitude_reference, rest_bias
+from kalnav_cli.calibration.speed import scale_from_fixes, scale_vs_speed
+from kalnav_cli.calibration.steering import PARAMETERS as STEERING_PARAMETERS
+from kalnav_cli.calibration.steering import steering_fit
+from kalnav_cli.calibration.timing import NAME as TIME_OFFSET
+from kalnav_cli.calibration.timing import offset_of_fit
+from kalnav_cli.core.state import N_STATES, PITCH, ROLL, WZ, YAW, V
+from kalnav_cli.errors import KalnavError, ModelError
+from kalnav_cli.models.registry import MAX_FIELDS, SENSOR_TYPES
+
+__all__ = ["Calibration", "Estimate", "SensorInfo", "calibrate_readings"]
+
+
+@dataclass(frozen=True)
+class SensorInfo:
+    """What the fits need of a configured sensor.
+
+    Attributes
+    ----------
+    type : str
+        Sensor type name (:data:`~kalnav_cli.models.registry.SENSOR_TYPES`).
+    lever_arm_body_m : tuple of 3 float
+        Position of a GPS antenna or survey mark in the body frame (m; x right, y forward, z up).
+    """
+
+    type: str
+    lever_arm_body_m: tuple = (0.0, 0.0, 0.0)
+
+
+def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, reference=None) -> Calibration:
+    """Fit every sensor's calibration the readings support.
+
+    Parameters
+    ----------
+    readings : dict of str -> (numpy.ndarray (n,), numpy.ndarray (n, 3))
+        Per sensor name: time (s) and converted readings (SI units, rad; the model's ``convert``
+        applied), fields in the type's order, NaN-padded to 3 columns.
+    sensors : dict of str -> SensorInfo
+        Every sensor that may appear in ``readings``, in config order; the first sensor of a
+        type is the reference of that type (speed sensor, gyro, GPS).
+    wheelbase_m : float
+        Vehicle wheelbase (m), for the steering model.
+    reference : (numpy.ndarray (m,), numpy.ndarray (m, 8)) or None
+        An independent track (time, states in :mod:`kalnav_cli.core.state` order), e.g. a
+        simulator's truth: the fallback where no raw sensor gives speed, yaw rate or heading,
+        and the only source for AHRS pitch and roll biases. A replay of the same sensors is not
+        independent of them.
+
+    Returns
+    -------
+    Calibration
+
+    Raises
+    ------
+    KalnavError
+        A sensor of ``readings`` is not in ``sensors``, or arrays of the wrong shape.
+    ModelError
+        An unknown sensor type.
+    """
+    signals = _Signals(_checked(readings, sensors), sensors, reference)
+    return Calibration(tuple(estimate for name in sensors for estimate in signals.fit(name, wheelbase_m)))
+
+
+def _checked(readings: dict, sensors: dict) -> dict:
+    for name, info in sensors.items():
+        if info.type not in SENSOR_TYPES:
+            raise ModelError(f"sensors.{name}.type: unknown sensor type {info.type!r}")
+    for name, (t, values) in readings.items():
+        if name not in sensors:
+            raise KalnavError(f"readings of sensor {name!r}, which is not configured (configured: {', '.join(sensors)})")
+        if np.ndim(t) != 1 or np.shape(values) != (len(t), MAX_FIELDS):
+            raise KalnavError(f"readings of sensor {name!r}: expected t (n,) and values (n, {MAX_FIELDS}), "
+                              f"got {np.shape(t)} and {np.shape(values)}")
+    return readings
+
+
+class _Signals:
+    """The shared signals of a log (rest periods, heading, dead reckoning) and the fits."""
+
+    def __init__(self, readings: dict, sensors: dict, reference):
+        self.readings, self.sensors = readings, sensors
+        self.reference = _reference_series(reference)
+        self.first = {}
+        for name, info in sensors.items():
+            if len(readings.get(name, ((),))[0]) and info.type not in self.first:
+                self.first[info.type] = name
+        self.speed_name = self.first.get("encoder", self.first.get("doppler"))
+        speed = self.series(self.speed_name, "v") if self.speed_name else self.reference.get("v")
+        self.rest = rest_intervals(speed) if speed is not None else np.zeros((0, 2))
+        self.rest_source = self.speed_name or "the reference speed"
+        self.scales = {}
+        self._heading()
+        self._align()
+
+    def series(self, name: str, field: str) -> Series:
+        t, values = self.readings[name]
+        return field_series(np.asarray(t, float), np.asarray(values, float), self.sensors[name].type, field)
+
+    def _heading(self):
+        """Dead-reckoning heading and yaw rate: the first gyro (bias removed) or the reference."""
+        gyro = self.first.get("gyro")
+        self.gyro_bias = rest_bias(gyro, "bias", self.series(gyro, "wz"), self.rest, self.rest_source, None,
+                                   "gyro bias") if gyro else None
+        if gyro:
+            bias = self.gyro_bias.value if self.gyro_bias.determined else 0.0
+            wz = self.series(gyro, "wz")
+            self.heading = gyro_heading(wz, bias)
+            self.yaw_rate = Series(wz.t, wz.values - bias)
+            self.yaw_rate_text = f"{gyro} ({'bias removed' if self.gyro_bias.determined else 'bias not removed'})"
+            self.heading_text = f"from {self.yaw_rate_text}"
+        else:
+            self.heading, self.heading_text = self.reference.get("yaw"), "the reference yaw"
+            self.yaw_rate, self.yaw_rate_text = self.reference.get("wz"), "the reference yaw rate"
+        ahrs = self.first.get("ahrs")
+        self.pitch = self.series(ahrs, "pitch") if ahrs else self.reference.get("pitch")
+
+    def _fixes(self) -> tuple:
+        """``(name, reason)``: the position fixes to align to, or why there are none usable."""
+        gps, survey = self.first.get("gps"), self.first.get("survey")
+        if gps is None and survey is None:
+            return None, "no GPS or survey points: {} scale not determined"
+        n_survey = len(self.series(survey, "x").t) if gps is None else 0
+        if gps is None and n_survey < MIN_SURVEY_POINTS:
+            return survey, f"no GPS and {n_survey} survey points (need {MIN_SURVEY_POINTS}): {{}} scale not determined"
+        if self.heading is None:
+            return gps or survey, "no heading (gyro or reference yaw) to dead-reckon with: {} scale not determined"
+        return gps or survey, None
+
+    def _align(self):
+        """Dead reckoning of every absolute speed sensor (encoders; Doppler without an encoder)
+        aligned to the GPS fixes in windows, or to the survey points in one window."""
+        self.fixes_name, reason = self._fixes()
+        self.alignments, self.missing = {}, {}
+        window, min_fixes = (ALIGN_WINDOW_S, MIN_WINDOW_FIXES) if "gps" in self.first else (np.inf, MIN_SURVEY_POINTS)
+        for name, info in self.sensors.items():
+            absolute = info.type == "encoder" or (info.type == "doppler" and "encoder" not in self.first)
+            if not absolute or not len(self.readings.get(name, ((),))[0]):
+                continue
+            if reason:
+                self.missing[name] = reason.format(name)
+                continue
+            dr = dead_reckon(self.series(name, "v"), self.heading, self.pitch)
+            x, y = self.series(self.fixes_name, "x"), self.series(self.fixes_name, "y")
+            lever_arm = self.sensors[self.fixes_name].lever_arm_body_m[:2]
+            self.alignments[name] = (dr, align(x.t, np.column_stack((x.values, y.values)), dr, lever_arm,
+                                               window, min_fixes))
+
+    def scale(self, name: str) -> Estimate:
+        """The scale error of an absolute speed sensor (computed once)."""
+        if name not in self.scales:
+            alignment = self.alignments.get(name, (None, None))[1]
+            self.scales[name] = scale_from_fixes(name, alignment, self.fixes_name or "GPS or survey",
+                                                 self.heading_text, self.missing.get(name))
+        return self.scales[name]
+
+    def fit(self, name: str, wheelbase_m: float) -> list:
+        """The estimates of sensor ``name`` (none for a sensor without readings or a survey)."""
+        kind = self.sensors[name].type
+        if not len(self.readings.get(name, ((),))[0]):
+            return []
+        if kind == "gyro":
+            return [rest_bias(name, "bias", self.series(name, "wz"), self.rest, self.rest_source, None, "gyro bias")]
+        if name in self.alignments or name in self.missing:
+            return [self.scale(name)]
+        if kind == "doppler":
+            encoder = self.first["encoder"]
+            return scale_vs_speed(name, self.series(name, "v"), self.series(encoder, "v"), encoder, self.scale(encoder))
+        if kind == "steering":
+            return self._steering(name, wheelbase_m)
+        if kind == "compass":
+            return self._yaw(name, "")
+        if kind == "ahrs":
+            return self._attitude(name) + self._yaw(name, "yaw_")
+        alignment = self.alignments.get(self.speed_name, (None, None))[1]
+        if kind == "gps" and name == self.fixes_name and alignment is not None:
+            return [offset_of_fit(name, alignment.build, alignment.kept, f"the track dead-reckoned from {self.speed_name}")]
+        return []
+
+    def _true_speed(self) -> tuple:
+        """``(Series, text)``: the first speed sensor over ``1 + k`` when k is known, or the reference."""
+        if self.speed_name is None:
+            return self.reference.get("v"), "the reference speed"
+        speed, scale = self.series(self.speed_name, "v"), self.scale(self.speed_name)
+        if scale.determined:
+            return Series(speed.t, speed.values / (1.0 + scale.value)), f"{self.speed_name} (scale corrected)"
+        return speed, f"{self.speed_name} (scale not corrected)"
+
+    def _steering(self, name: str, wheelbase_m: float) -> list:
+        speed, speed_text = self._true_speed()
+        if self.yaw_rate is None or speed is None:
+            note = "no yaw rate (gyro or reference) or no speed: steering not calibrated"
+            return [undetermined(name, p, unit, "steering angle vs atan(L wz / v)", note)
+                    for p, unit in (*STEERING_PARAMETERS, (TIME_OFFSET, "s"))]
+        return steering_fit(name, self.series(name, "steer"), self.yaw_rate, speed, wheelbase_m,
+                            f"{self.yaw_rate_text} and {speed_text}")
+
+    def _heading_reference(self) -> "tuple | None":
+        """``(heading_at, blocks_of, text)`` of the absolute heading, or None.
+
+        The gyro heading turned by the GPS alignment of each window (blocks: the windows), else
+        the reference yaw (blocks of CLUSTER_S). A heading dead-reckoned from the reference yaw
+        is not used: the reference yaw itself is better.
+        """
+        dr, alignment = self.alignments.get(self.speed_name, (None, None))
+        if alignment is not None and "gyro" in self.first:
+            return ((lambda t: alignment.heading_at(t, dr)), (lambda t: np.searchsorted(alignment.end_s, t)),
+                    f"heading {self.heading_text} aligned to {self.fixes_name}")
+        if "yaw" in self.reference:
+            return self.reference["yaw"].at, time_blocks, "the reference yaw"
+        return None
+
+    def _yaw(self, name: str, prefix: str) -> list:
+        reference = self._heading_reference()
+        if reference is None:
+            note = "no absolute heading (gyro with GPS, or a reference yaw): yaw bias and deviation not determined"
+            method = f"{name} yaw vs an absolute heading"
+            return [undetermined(name, prefix + p, "rad", method, note) for p in ("bias", *HARMONICS)] + [
+                undetermined(name, TIME_OFFSET, "s", method, note)]
+        return deviation_fit(name, prefix, self.series(name, "yaw"), *reference)
+
+    def _attitude(self, name: str) -> list:
+        """Pitch and roll bias of an AHRS at rest against the reference attitude."""
+        return [rest_bias(name, f"{field}_bias", self.series(name, field), self.rest, self.rest_source,
+                          self.reference[field], f"{name} {field} bias") if field in self.reference
+                else no_attitude_reference(name, f"{field}_bias") for field in ("pitch", "roll")]
+
+
+def _reference_series(reference) -> dict:
+    """Series ``v, wz, pitch, roll, yaw`` (yaw unwrapped) of a reference track, or {}."""
+    if reference is None:
+        return {}
+    t, states = (np.asarray(a, float) for a in reference)
+    if t.ndim != 1 or states.shape != (len(t), N_STATES):
+        raise KalnavError(f"reference: expected t (m,) and states (m, {N_STATES}), got {t.shape} and {states.shape}")
+    order = np.argsort(t, kind="stable")
+    t, states = t[order], states[order]
+    columns = {"v": states[:, V], "wz": states[:, WZ], "pitch": states[:, PITCH], "roll": states[:, ROLL],
+               "yaw": np.unwrap(states[:, YAW])}
+    return {key: Series(t, values) for key, values in columns.items()}

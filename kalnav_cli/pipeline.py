@@ -25,7 +25,7 @@ from kalnav_cli.core.process_noise import body_noise_density
 from kalnav_cli.coded import Coded
 from kalnav_cli.coded import concatenate as coded_concatenate
 from kalnav_cli.core.state import N_STATES, STATE_NAMES, UPPER_TRIANGLE, X, Z, covariance_column
-from kalnav_cli.errors import KalnavError
+from kalnav_cli.errors import KalnavError, ModelError
 from kalnav_cli.health import assess_health
 from kalnav_cli.initialisation import initial_estimate
 from kalnav_cli.io.logs import read_logs
@@ -33,6 +33,7 @@ from kalnav_cli.io.tables import return_freed_memory
 from kalnav_cli.io.writers import RunWriter, write_run
 from kalnav_cli.models.dispatch import MAX_PARAMS, MODEL_MODULES, sensor_parameters
 from kalnav_cli.models.registry import ALL_FIELDS, MAX_FIELDS, SENSOR_TYPES
+from kalnav_cli.reference import linearisation
 from kalnav_cli.replay import records
 from kalnav_cli.replay.engine import LEDGER_COLUMNS, N_COVARIANCE, ledger_rows, run_filter
 from kalnav_cli.replay.events import event_order, sensor_ranks
@@ -150,10 +151,10 @@ def measurements(values, sigmas, sensors: SensorTable, sensor_of_row):
     ----------
     values : numpy.ndarray, shape (n, 3)
         Raw readings (NaN absent); replaced by the readings converted by each model (slant,
-        heading convention, steering ratio).
+        heading convention, steering ratio), then corrected by its calibration keys (``correct``).
     sigmas : numpy.ndarray, shape (n, 3)
         Per-row sigma overrides (NaN where none); NaNs replaced by the model's noise model on
-        the converted reading.
+        the corrected reading.
     sensors : SensorTable
     sensor_of_row : numpy.ndarray of int, shape (n,)
     """
@@ -162,7 +163,10 @@ def measurements(values, sigmas, sensors: SensorTable, sensor_of_row):
         if not rows.any():
             continue
         module = MODEL_MODULES[type_name]
-        values[rows] = module.convert(values[rows], sensors.params[i])
+        try:
+            values[rows] = module.correct(module.convert(values[rows], sensors.params[i]), sensors.params[i])
+        except ModelError as err:
+            raise ModelError(f"sensors.{sensors.names[i]}: {err}") from None
         for c in range(sensors.dim[i]):
             modelled = module.noise_sigma(values[rows, c], sensors.params[i], c)
             override = sigmas[rows, c]
@@ -197,6 +201,10 @@ class PreparedReplay:
         ``record``), None for ``filter.init = "absolute"`` (the ``[filter.initial]`` values).
     ledger_size : int
         Number of residual ledger rows the run will have.
+    linearisation : dict or None
+        The filter mode, its reference and the covariance transition
+        (:func:`~kalnav_cli.reference.linearisation` ``note``), None for the default extended
+        filter with ``Phi = I + F dt``.
     """
 
     log: object
@@ -208,6 +216,7 @@ class PreparedReplay:
     alterations: "dict | None"
     initialisation: "dict | None"
     ledger_size: int
+    linearisation: "dict | None" = None
 
 
 def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERATIONS) -> PreparedReplay:
@@ -274,10 +283,13 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
         options,
         np.diag(initial_state(config)[1]),
     )
+    # the covariance transition and, for the linearised filter, its reference track (seed 4.1)
+    transition, reference, linearised = linearisation(config.filter, arguments, sensors.types)
+    arguments += (transition, reference)
     recorded_init = None if config.filter.init == "absolute" else init.record
     return_freed_memory()  # what reading and ordering freed
     return PreparedReplay(log, sensors, sensor_index, event_z, order, arguments, altered.record, recorded_init,
-                          int(event_rows.sum()))
+                          int(event_rows.sum()), linearised)
 
 
 def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, progress=None,
@@ -498,9 +510,11 @@ def _join(chunks) -> dict:
 
 
 def run_notes(prepared: PreparedReplay) -> dict:
-    """``alterations`` and ``initialisation`` entries of the summary and manifest, for the runs
-    that have them (a log replayed as it is, with the absolute initialisation, has neither)."""
-    notes = {"alterations": prepared.alterations, "initialisation": prepared.initialisation}
+    """``alterations``, ``initialisation`` and ``filter_mode`` entries of the summary and
+    manifest, for the runs that have them (a log replayed as it is, with the absolute
+    initialisation and the default extended filter, has none)."""
+    notes = {"alterations": prepared.alterations, "initialisation": prepared.initialisation,
+             "filter_mode": prepared.linearisation}
     return {key: value for key, value in notes.items() if value is not None}
 
 

@@ -17,13 +17,14 @@ RULES = {
     "config": {"kalnav_cli.config", "kalnav_cli.errors", "kalnav_cli.models.registry"},
     "io": {"numpy", "pandas", "pyarrow", "kalnav_cli.io", "kalnav_cli.coded", "kalnav_cli.errors",
            "kalnav_cli.models.registry"},
-    "sim": {"numpy", "kalnav_cli", "kalnav_cli.sim", "kalnav_cli.core", "kalnav_cli.models.registry", "kalnav_cli.errors"},
+    "sim": {"numpy", "kalnav_cli", "kalnav_cli.sim", "kalnav_cli.core", "kalnav_cli.models.registry",
+            "kalnav_cli.models.correction", "kalnav_cli.errors"},
     "summary.py": {"numpy", "scipy", "kalnav_cli.coded", "kalnav_cli.core", "kalnav_cli.replay"},
     "coded.py": {"numpy"},
     "pipeline.py": {
         "numpy", "scipy", "kalnav_cli", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.models",
         "kalnav_cli.replay", "kalnav_cli.io", "kalnav_cli.errors", "kalnav_cli.summary", "kalnav_cli.health",
-        "kalnav_cli.coded",
+        "kalnav_cli.coded", "kalnav_cli.reference",
     },
     "health.py": {"numpy", "kalnav_cli.coded", "kalnav_cli.summary"},
     "audit": {
@@ -37,6 +38,11 @@ RULES = {
     "truth.py": {"numpy", "kalnav_cli.core"},
     "alterations.py": {"numpy", "kalnav_cli.errors"},
     "calibration": {"numpy", "kalnav_cli.calibration", "kalnav_cli.core", "kalnav_cli.models.registry", "kalnav_cli.errors"},
+    "calibrate.py": {
+        "numpy", "kalnav_cli.calibration", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io",
+        "kalnav_cli.models", "kalnav_cli.pipeline", "kalnav_cli.plots",
+    },
+    "reference.py": {"numpy", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io", "kalnav_cli.replay"},
     "initialisation.py": {"numpy", "kalnav_cli.core", "kalnav_cli.models"},
     "plots": {
         "numpy", "matplotlib", "kalnav_cli.io", "kalnav_cli.core", "kalnav_cli.truth",

@@ -11,6 +11,7 @@ from kalnav_cli.calibration import Calibration, SensorInfo, calibrate_readings
 from kalnav_cli.calibration.observability import heading_coverage_deg
 from kalnav_cli.core.angles import wrap
 from kalnav_cli.errors import KalnavError
+from kalnav_cli.models.correction import deviation
 from kalnav_cli.models.registry import MAX_FIELDS, SENSOR_TYPES
 from kalnav_cli.sim import (
     SAMPLE_SENSORS,
@@ -22,7 +23,6 @@ from kalnav_cli.sim import (
 )
 from kalnav_cli.sim.faults import clock_skew
 from kalnav_cli.sim.scenarios import CALIBRATION
-from kalnav_cli.sim.sensors import deviation
 
 DEG = math.pi / 180.0
 SEED = 1
@@ -257,7 +257,7 @@ def test_simulated_deviation_and_cubic_follow_their_formulas():
     log, truth = run.log, run.truth
     compass = log["sensor"] == "compass"
     yaw = np.interp(log["t"][compass], truth["t"], np.unwrap(truth["yaw"]))
-    dev = deviation(yaw, quiet["compass"].deviation_si)
+    dev = deviation(yaw, quiet["compass"].deviation_si)[0]
     np.testing.assert_allclose(wrap(log["yaw"][compass] - yaw - 4.0 * DEG - dev), 0.0, atol=2e-3)
     assert np.ptp(dev) > 4.0 * DEG
     # steering at the truth's times (both 10 Hz from 0 s): z = b + (1 + k) alpha + c3 alpha^3

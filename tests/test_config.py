@@ -58,14 +58,17 @@ def test_builtin_default_is_the_sample_vehicle():
                for name, sensor in cfg.sensors.items())
     params = {name: dict(sensor.params) for name, sensor in cfg.sensors.items()}
     assert params == {
-        "ahrs": {"sigma_deg": 0.5, "yaw_sigma_factor": 3.0},
-        "compass": {"sigma_deg": 2.0, "convention": "yaw_rad", "declination_deg": 0.0},
-        "doppler": {"sigma_min_mps": 0.05, "scale_factor": 0.02, "zupt_speed_mps": 0.2, "slant_deg": 30.0},
-        "encoder": {"sigma_min_mps": 0.02, "scale_factor": 0.01, "zupt_speed_mps": 0.1},
-        "gps": {"sigma_m": (1.5, 1.5, 3.0), "lever_arm_body_m": (0.0, 1.0, 1.5)},
-        "gyro": {"sigma_degps": 0.3},
-        "steering": {"sigma_deg": 0.5, "steering_ratio": 1.0, "min_speed_mps": 0.3},
-        "survey": {"sigma_m": (0.05, 0.05, 0.05), "lever_arm_body_m": (0.0, 0.0, 0.0)},
+        "ahrs": {"sigma_deg": 0.5, "yaw_sigma_factor": 3.0, "bias_deg": (0.0, 0.0, 0.0), "yaw_deviation_deg": ()},
+        "compass": {"sigma_deg": 2.0, "convention": "yaw_rad", "declination_deg": 0.0, "bias_deg": 0.0,
+                    "deviation_deg": ()},
+        "doppler": {"sigma_min_mps": 0.05, "scale_factor": 0.02, "zupt_speed_mps": 0.2, "slant_deg": 30.0,
+                    "scale_error": 0.0},
+        "encoder": {"sigma_min_mps": 0.02, "scale_factor": 0.01, "zupt_speed_mps": 0.1, "scale_error": 0.0},
+        "gps": {"sigma_m": (1.5, 1.5, 3.0), "lever_arm_body_m": (0.0, 1.0, 1.5), "bias_m": (0.0, 0.0, 0.0)},
+        "gyro": {"sigma_degps": 0.3, "bias_degps": 0.0},
+        "steering": {"sigma_deg": 0.5, "steering_ratio": 1.0, "min_speed_mps": 0.3, "bias_deg": 0.0,
+                     "scale_error": 0.0, "cubic_per_rad2": 0.0},
+        "survey": {"sigma_m": (0.05, 0.05, 0.05), "lever_arm_body_m": (0.0, 0.0, 0.0), "bias_m": (0.0, 0.0, 0.0)},
     }
     assert dict(cfg.inputs) == {}
     assert cfg.filter.zupt == ZuptConfig(enabled=True, dwell_s=1.0, sigma_speed_mps=0.01, sigma_yaw_rate_degps=0.05)
@@ -82,7 +85,8 @@ def test_missing_keys_take_the_schema_defaults(tmp_path):
     assert cfg.filter.initial.sigma_attitude_deg == (5.0, 5.0, 10.0)
     assert cfg.filter.initial.sigma_yaw_rate_degps == 5.0
     assert cfg.sensors["enc"] == SensorConfig("enc", "encoder", True, True, 0.997, 0.0,
-                                              {"sigma_min_mps": 0.02, "scale_factor": 0.01, "zupt_speed_mps": 0.1})
+                                              {"sigma_min_mps": 0.02, "scale_factor": 0.01, "zupt_speed_mps": 0.1,
+                                               "scale_error": 0.0})
     empty = load_config(write(tmp_path, "", "empty.toml"))
     assert dict(empty.sensors) == {} and empty.to_dict()["sensors"] == {}
 
@@ -204,10 +208,11 @@ def test_to_toml_is_deterministic_with_fixed_key_order(tmp_path):
     data = cfg.to_dict()
     assert list(data) == ["filter", "process_noise", "vehicle", "sensors", "inputs", "health"]
     assert list(data["filter"]) == ["model", "predict_step_s", "output_rate_hz", "init", "control_tau_s",
-                                    "pitch_limit_deg", "initial", "zupt", "failure"]
+                                    "pitch_limit_deg", "mode", "reference", "covariance_transition", "initial",
+                                    "zupt", "failure"]
     assert list(data["sensors"]) == ["a", "b"]
     assert list(data["sensors"]["b"]) == ["type", "enabled", "gate", "gate_probability", "time_offset_s",
-                                         "sigma_min_mps", "scale_factor", "zupt_speed_mps"]
+                                         "sigma_min_mps", "scale_factor", "zupt_speed_mps", "scale_error"]
     assert list(data["inputs"]["zz"]) == ["match", "time_column", "time_scale", "time_offset_s",
                                          "columns", "scale"]
     assert list(data["inputs"]["zz"]["columns"]) == ["a.v", "b.v"]
@@ -246,7 +251,8 @@ def test_overrides_parse_toml_values_and_bare_strings(tmp_path):
     assert cfg.filter.predict_step_s == 0.05
     assert cfg.filter.initial.position_m == (1.0, 2.0, 3.0)
     assert cfg.sensors["gps"].enabled is False
-    assert cfg.sensors["g2"].params == {"sigma_m": (2.0, 2.0, 4.0), "lever_arm_body_m": (0.0, 0.0, 0.0)}
+    assert cfg.sensors["g2"].params == {"sigma_m": (2.0, 2.0, 4.0), "lever_arm_body_m": (0.0, 0.0, 0.0),
+                                        "bias_m": (0.0, 0.0, 0.0)}
     assert list(cfg.sensors) == sorted(cfg.sensors)
     assert cfg.inputs["dr"].columns == {"encoder.v": "speed"}
     assert (cfg.inputs["dr"].match, cfg.inputs["dr"].time_column) == ("dr*.csv", "time_ms")
@@ -269,8 +275,9 @@ def test_later_overrides_win():
     ("sensors.g2.sigma_m=[1, 2, 3]", "--set: sensors.g2.type: missing required key"),
     ("filter.model.name=x", "--set: filter.model: cannot set filter.model.name inside string 'kelly8'"),
     ("a b=1", "--set: 'a b': not a TOML key path"),
-    ("filter.typo=1", ("--set: filter.typo: unknown key (known in filter: control_tau_s, failure, init, initial, "
-                       "model, output_rate_hz, pitch_limit_deg, predict_step_s, zupt)")),
+    ("filter.typo=1", ("--set: filter.typo: unknown key (known in filter: control_tau_s, covariance_transition, "
+                       "failure, init, initial, mode, model, output_rate_hz, pitch_limit_deg, predict_step_s, "
+                       "reference, zupt)")),
     ("filter.failure.window_readings=2.5",
      "--set: filter.failure.window_readings: expected an integer, got number 2.5"),
     ("filter.failure.max_consecutive_gated=-1", "--set: filter.failure.max_consecutive_gated: must be >= 0, got -1"),
@@ -295,8 +302,10 @@ BAD_CONFIGS = [
     ('[sensors.gps]\ntype = "gps"\nsigma_m = [1.5, 3.0]\n',
      "sensors.gps.sigma_m: expected 3 numbers, got 2"),
     ('[sensors.gps]\ntype = "gps"\nsigma = 1.0\n',
-     "sensors.gps.sigma: unknown key (known for gps: enabled, gate, gate_probability, "
+     "sensors.gps.sigma: unknown key (known for gps: bias_m, enabled, gate, gate_probability, "
      "lever_arm_body_m, sigma_m, time_offset_s, type)"),
+    ('[sensors.compass]\ntype = "compass"\ndeviation_deg = [1.0, 2.0, 3.0]\n',
+     "sensors.compass.deviation_deg: expected 0, 2 or 4 numbers (a1, b1, a2, b2), got 3"),
     ('[filter]\npredict_step_s = "fast"\n', "filter.predict_step_s: expected a number, got string 'fast'"),
     ("[process_noise]\ntau_s = -1\n", "process_noise.tau_s: must be > 0, got -1"),
     ('[sensors.enc]\ntype = "odometer"\n',

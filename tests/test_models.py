@@ -12,6 +12,7 @@ from kalnav_cli.core.state import V, WZ, YAW
 from kalnav_cli.models import compass, doppler, encoder, steering
 from kalnav_cli.models.dispatch import MODEL_MODULES, measure, sensor_parameters, usable
 from kalnav_cli.models.registry import SENSOR_TYPES
+from kalnav_cli.errors import ModelError
 
 #: A config-like parameter set per type, exercising every parameter (lever arms non-zero).
 EXAMPLE_PARAMS = {
@@ -130,3 +131,64 @@ def test_registry_angle_fields_are_exactly_the_angular_fields():
     angular = {"yaw", "pitch", "roll", "steer"}
     for st in SENSOR_TYPES.values():
         assert st.angle_fields == tuple(f in angular for f in st.fields), st.name
+
+
+# --- calibration corrections -------------------------------------------------------------------
+
+#: Calibration keys of every type, non-zero (the calibration scenario's errors and more).
+CALIBRATION_PARAMS = {
+    "encoder": {"scale_error": 0.03},
+    "doppler": {"scale_error": -0.02},
+    "steering": {"bias_deg": 1.5, "scale_error": -0.05, "cubic_per_rad2": -1.0},
+    "gyro": {"bias_degps": 0.5},
+    "compass": {"bias_deg": 4.0, "deviation_deg": (2.0, -1.5, 1.0, 0.8)},
+    "ahrs": {"bias_deg": (0.3, -0.2, 1.0), "yaw_deviation_deg": (1.2, 0.4)},
+    "gps": {"bias_m": (0.5, -1.0, 2.0)},
+    "survey": {"bias_m": (0.01, 0.02, -0.03)},
+}
+
+
+def error_model(type_name, truth, calibration):
+    """The simulator's ``z = (1 + k) truth + b + c3 truth^3 + dev(psi)`` of the keys (SI, rad)."""
+    from kalnav_cli.models.correction import deviation
+
+    c = {key: np.radians(v) if key.endswith("_deg") or key.endswith("_degps") else np.asarray(v, float)
+         for key, v in calibration.items()}
+    z = truth * (1.0 + c.get("scale_error", 0.0))
+    z = z + c.get("bias_deg", c.get("bias_degps", c.get("bias_m", 0.0))) + c.get("cubic_per_rad2", 0.0) * truth**3
+    for key, column in (("deviation_deg", 0), ("yaw_deviation_deg", 2)):
+        if key in c:
+            z[:, column] += deviation(truth[:, column], c[key])[0]
+    return wrap(z) if any(SENSOR_TYPES[type_name].angle_fields) else z
+
+
+@pytest.mark.parametrize("type_name", sorted(SENSOR_TYPES))
+def test_correct_inverts_the_error_model(type_name):
+    rng = np.random.default_rng(3)
+    st = SENSOR_TYPES[type_name]
+    scale = {"steering": 0.4, "gyro": 0.5}.get(type_name, math.pi if any(st.angle_fields) else 20.0)
+    truth = np.full((400, 3), np.nan)
+    truth[:, : st.dim] = rng.uniform(-scale, scale, (400, st.dim))
+    params = sensor_parameters(type_name, {**EXAMPLE_PARAMS[type_name], **CALIBRATION_PARAMS[type_name]}, WHEELBASE_M)
+    corrected = MODEL_MODULES[type_name].correct(error_model(type_name, truth, CALIBRATION_PARAMS[type_name]), params)
+    error = corrected - truth
+    error[:, st.angle_fields + (False,) * (3 - st.dim)] = wrap(error[:, st.angle_fields + (False,) * (3 - st.dim)])
+    assert np.abs(error[:, : st.dim]).max() < 1e-12
+    assert np.isnan(corrected[:, st.dim:]).all()
+
+
+@pytest.mark.parametrize("type_name", sorted(SENSOR_TYPES))
+def test_default_corrections_return_the_readings_bit_for_bit(type_name):
+    from kalnav_cli.config import load_config
+
+    sensor = load_config().sensors[type_name]
+    params = sensor_parameters(type_name, sensor.params, WHEELBASE_M)
+    z = np.random.default_rng(4).uniform(-3.0, 3.0, (200, 3))
+    z[:, SENSOR_TYPES[type_name].dim:] = np.nan
+    np.testing.assert_array_equal(MODEL_MODULES[type_name].correct(z, params), z)
+
+
+def test_steering_correction_refuses_a_cubic_without_an_inverse():
+    params = sensor_parameters("steering", {**EXAMPLE_PARAMS["steering"], "cubic_per_rad2": -3.0}, WHEELBASE_M)
+    with pytest.raises(ModelError, match="steering: the correction does not converge at the reading 0.6"):
+        steering.correct(np.array([[0.6, np.nan, np.nan]]), params)

@@ -43,13 +43,14 @@ def cli(ctx, debug):
 def _register():
     from kalnav_cli.cli.audit_cmd import audit
     from kalnav_cli.cli.bench_cmd import bench
+    from kalnav_cli.cli.calibrate_cmd import calibrate
     from kalnav_cli.cli.check_cmd import check
     from kalnav_cli.cli.config_cmd import config
     from kalnav_cli.cli.plot_cmd import plot
     from kalnav_cli.cli.replay_cmd import replay
     from kalnav_cli.cli.simulate_cmd import simulate
 
-    for command in (replay, config, simulate, check, plot, bench, audit):
+    for command in (replay, config, simulate, check, plot, bench, audit, calibrate):
         cli.add_command(command)
 
 

@@ -63,7 +63,9 @@ class FailureConfig:
 class FilterConfig:
     """``[filter]``: model name, nominal predict step T (s), output rate (Hz, 0 = every step),
     initialisation mode (``"absolute"``, ``"relative"`` or ``"first-readings"``, SPEC 11.6),
-    controller-track time constant (s, 0 = none, SPEC 11.7), pitch clamp (deg), and the
+    controller-track time constant (s, 0 = none, SPEC 11.7), pitch clamp (deg), filter mode
+    (``"ekf"`` or ``"lkf"``, seed 4.1), the LKF's reference (``"dead-reckoned"`` or a run
+    folder's path), covariance transition (``"jacobian"`` or ``"seed-6.3.3"``), and the
     ``initial``, ``zupt`` and ``failure`` tables."""
 
     model: str
@@ -72,6 +74,9 @@ class FilterConfig:
     init: str
     control_tau_s: float
     pitch_limit_deg: float
+    mode: str
+    reference: str
+    covariance_transition: str
     initial: InitialConfig
     zupt: ZuptConfig
     failure: FailureConfig

@@ -11,8 +11,8 @@ from types import MappingProxyType
 from kalnav_cli.models.registry import SENSOR_TYPES
 
 #: Value kinds of a key.
-NUMBER, INTEGER, VECTOR3, BOOL, STRING, CHOICE, MAPPING = (
-    "number", "integer", "vector3", "bool", "string", "choice", "mapping")
+NUMBER, INTEGER, VECTOR3, BOOL, STRING, CHOICE, MAPPING, FOURIER = (
+    "number", "integer", "vector3", "bool", "string", "choice", "mapping", "fourier")
 
 
 class _Required:
@@ -77,7 +77,8 @@ class Key:
         Key name as written in TOML.
     kind : str
         One of NUMBER, INTEGER (a TOML integer), VECTOR3 (array of 3 numbers), BOOL, STRING (non-empty), CHOICE (one of
-        ``choices``) or MAPPING (a table whose entries the validator checks itself).
+        ``choices``), MAPPING (a table whose entries the validator checks itself) or FOURIER (array of 0, 2 or 4
+        numbers: Fourier coefficients a1, b1, a2, b2).
     default : object
         Default value in the user's units (tuple for VECTOR3), or :data:`REQUIRED`.
     doc : str
@@ -138,6 +139,20 @@ FILTER = Table("filter", "The estimator and its time base.", (
     Key("pitch_limit_deg", NUMBER, 89.0,
         "|pitch| is clamped to this after every prediction and update: the Euler rates divide by "
         "cos(pitch). Each clamp is counted and reported.", "deg", Range(0, 90, low_open=True, high_open=True)),
+    Key("mode", CHOICE, "ekf",
+        "ekf: the extended filter, linearised about its own estimate. lkf: the linearised filter of "
+        "seed 4.1, whose Jacobians and predicted measurements are taken about the reference "
+        "trajectory, which it never corrects (README: Linearised and extended mode).",
+        choices=("ekf", "lkf"), label="filter mode"),
+    Key("reference", STRING, "dead-reckoned",
+        "Reference trajectory of mode = lkf: dead-reckoned (an extended pass over the same log with "
+        "the position fixes, gps and survey, withheld) or the path of a previous run folder, whose "
+        "states table is used; it must cover the log's time span. Unused in mode = ekf."),
+    Key("covariance_transition", CHOICE, "jacobian",
+        "Transition P is propagated with: jacobian, Phi = I + F dt (SPEC 3.4); seed-6.3.3, the "
+        "seed's A(x), which lacks the ten coupling partials, so heading uncertainty never becomes "
+        "position uncertainty across the track (SPEC E2). The state moves along the exact arc either way.",
+        choices=("jacobian", "seed-6.3.3"), label="covariance transition"),
 ))
 
 FILTER_ZUPT = Table("filter.zupt", "Zero-velocity updates (SPEC 11.5; README: Zero-velocity updates). "
@@ -291,30 +306,55 @@ def _speed_noise(sigma_min_mps: float, scale_factor: float, zupt_speed_mps: floa
     )
 
 
+#: Calibration keys (``kalnav calibrate`` writes them; README: Calibration). Their defaults
+#: correct nothing. The models undo ``z = (1 + scale_error) truth + bias (+ cubic truth^3)
+#: (+ dev(psi))`` before the filter sees a reading.
+_SCALE_ERROR = Key("scale_error", NUMBER, 0.0,
+                   "Calibration: the sensor reads (1 + scale_error) times the true value; readings are "
+                   "divided by (1 + scale_error) before the filter.", "", Range(-0.5, 0.5))
+
+
+def _deviation(name: str) -> Key:
+    """The Fourier deviation of a yaw reading at the true yaw (compass, AHRS yaw)."""
+    return Key(name, FOURIER, (),
+               "Calibration: deviation of the yaw reading, dev(psi) = a1 cos psi + b1 sin psi + a2 cos 2psi + "
+               "b2 sin 2psi at the true yaw psi, as [a1, b1] or [a1, b1, a2, b2]; [] for none. Readings are "
+               "corrected to the psi with psi + bias + dev(psi) = reading.", "deg")
+
+
 def _position_fix(sigma_m: tuple) -> tuple:
     """Keys of a position fix of a point at a body-frame lever arm (SPEC 6.6, 6.7)."""
     return (
         Key("sigma_m", VECTOR3, sigma_m, "Standard deviation of the nav x, y, z fix.", "m", gt(0)),
         Key("lever_arm_body_m", VECTOR3, (0.0, 0.0, 0.0),
             "Position of the fixed point in the body frame (x right, y forward, z up).", "m"),
+        Key("bias_m", VECTOR3, (0.0, 0.0, 0.0),
+            "Calibration: bias of the nav x, y, z fix, subtracted from each reading.", "m"),
     )
 
 
 #: Type-specific keys of each sensor type, in the order they are written.
 SENSOR_PARAM_KEYS = MappingProxyType({
-    "encoder": _speed_noise(0.02, 0.01, 0.1),
+    "encoder": _speed_noise(0.02, 0.01, 0.1) + (_SCALE_ERROR,),
     "doppler": _speed_noise(0.05, 0.02, 0.2) + (
         Key("slant_deg", NUMBER, 0.0, "Beam depression angle; the reading is v*cos(slant).", "deg",
             Range(0, 85)),
+        _SCALE_ERROR,
     ),
     "steering": (
         Key("sigma_deg", NUMBER, 0.5, "Standard deviation of the road-wheel angle.", "deg", gt(0)),
         Key("steering_ratio", NUMBER, 1.0, "Road-wheel angle = reading / steering_ratio.", "", gt(0)),
         Key("min_speed_mps", NUMBER, 0.3,
             "Readings are discarded while |v| is below this speed (SPEC 6.5).", "m/s", ge(0)),
+        Key("bias_deg", NUMBER, 0.0, "Calibration: bias b of the road-wheel angle reading "
+            "b + (1 + scale_error) alpha + cubic_per_rad2 alpha^3.", "deg", Range(-45, 45)),
+        _SCALE_ERROR,
+        Key("cubic_per_rad2", NUMBER, 0.0, "Calibration: cubic term of the road-wheel angle reading; readings "
+            "are corrected to the alpha solving the cubic.", "1/rad^2"),
     ),
     "gyro": (
         Key("sigma_degps", NUMBER, 0.3, "Standard deviation of the rate about body z.", "deg/s", gt(0)),
+        Key("bias_degps", NUMBER, 0.0, "Calibration: bias of the rate, subtracted from each reading.", "deg/s"),
     ),
     "compass": (
         Key("sigma_deg", NUMBER, 2.0, "Standard deviation of the yaw.", "deg", gt(0)),
@@ -324,11 +364,17 @@ SENSOR_PARAM_KEYS = MappingProxyType({
             choices=("yaw_rad", "heading_deg"), label="compass convention"),
         Key("declination_deg", NUMBER, 0.0,
             "Magnetic declination, east positive; used with heading_deg.", "deg", Range(-180, 180)),
+        Key("bias_deg", NUMBER, 0.0, "Calibration: bias of the yaw (after the convention), counter-clockwise "
+            "positive.", "deg", Range(-180, 180)),
+        _deviation("deviation_deg"),
     ),
     "ahrs": (
         Key("sigma_deg", NUMBER, 0.5, "Standard deviation of pitch and roll.", "deg", gt(0)),
         Key("yaw_sigma_factor", NUMBER, 3.0, "Yaw standard deviation = yaw_sigma_factor*sigma_deg.",
             "", ge(1)),
+        Key("bias_deg", VECTOR3, (0.0, 0.0, 0.0), "Calibration: biases of pitch, roll and yaw, subtracted "
+            "(the yaw's with its deviation).", "deg", Range(-180, 180)),
+        _deviation("yaw_deviation_deg"),
     ),
     "gps": _position_fix((1.5, 1.5, 3.0)),
     "survey": _position_fix((0.05, 0.05, 0.05)),

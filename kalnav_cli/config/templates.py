@@ -93,6 +93,8 @@ def _key_doc(key: schema.Key) -> tuple:
     facts = [f"Unit: {key.unit}."] if key.unit else []
     if key.kind == schema.VECTOR3:
         facts.append("3 numbers" + (f", each {key.range.describe()}." if key.range else "."))
+    elif key.kind == schema.FOURIER:
+        facts.append("0, 2 or 4 numbers.")
     elif key.range is not None:
         facts.append(f"Must be {key.range.describe()}.")
     if key.choices:

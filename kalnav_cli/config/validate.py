@@ -168,6 +168,11 @@ class _Validator:
                 got = len(raw) if isinstance(raw, list) else describe(raw)
                 self.fail(parts, f"expected 3 numbers, got {got}")
             return tuple(self.number(item, parts + (i,), key.range) for i, item in enumerate(raw))
+        if key.kind == schema.FOURIER:
+            if not isinstance(raw, list) or len(raw) not in (0, 2, 4):
+                got = len(raw) if isinstance(raw, list) else describe(raw)
+                self.fail(parts, f"expected 0, 2 or 4 numbers (a1, b1, a2, b2), got {got}")
+            return tuple(self.number(item, parts + (i,), key.range) for i, item in enumerate(raw))
         if key.kind == schema.BOOL:
             if not isinstance(raw, bool):
                 self.fail(parts, f"expected true or false, got {describe(raw)}")

@@ -10,7 +10,9 @@ import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
 from kalnav_cli.core.jit import jit
-from kalnav_cli.core.kinematics import fill_system_jacobian, propagate_exact
+from kalnav_cli.core.kinematics import (
+    TRANSITION_JACOBIAN, TRANSITION_SEED, drop_coupling_partials, fill_system_jacobian, propagate_exact,
+)
 from kalnav_cli.core.process_noise import add_process_noise
 from kalnav_cli.core.rotation import attitude_trig, fill_euler_rate_matrix, fill_rotation_nav_body
 from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
@@ -59,10 +61,6 @@ def predict(x, P, dt, q_body, work):
 
         P- = Phi P Phi^T + Q
 
-    ``Phi P Phi^T`` is formed as two in-place passes over the 16 possible non-zeros of F
-    (:data:`~kalnav_cli.core.kinematics.F_NONZEROS`, :func:`_phi_times`): ``P <- Phi P``, then
-    ``P <- P Phi^T``; the two triangles are then averaged, so P stays exactly symmetric.
-
     Parameters
     ----------
     x : numpy.ndarray, shape (8,)
@@ -76,9 +74,49 @@ def predict(x, P, dt, q_body, work):
     work : tuple
         Scratch space from :func:`predict_work`, overwritten.
     """
+    predict_with(x, P, dt, q_body, work, TRANSITION_JACOBIAN)
+
+
+@jit
+def predict_with(x, P, dt, q_body, work, transition):
+    """:func:`predict` with the covariance transition ``transition``: :data:`TRANSITION_JACOBIAN`
+    (``Phi = I + F dt``) or :data:`TRANSITION_SEED` (the seed's ``A(x)`` of 6.3.3, SPEC 3.4 / E2:
+    :func:`~kalnav_cli.core.kinematics.drop_coupling_partials`). The state moves along the
+    exact arc either way."""
+    propagate_covariance(x, P, dt, q_body, work, transition)
+    propagate_exact(x, dt, work[1])
+
+
+@jit
+def propagate_covariance(x_lin, P, dt, q_body, work, transition):
+    """``P <- Phi P Phi^T + Q`` in place, with Phi and Q evaluated at ``x_lin`` (SPEC 2, 3.4, 5).
+
+    ``Phi = I + F dt`` with F the system Jacobian (``transition`` = :data:`TRANSITION_JACOBIAN`)
+    or its seed-6.3.3 form (:data:`TRANSITION_SEED`); ``Q = Gamma diag(q dt) Gamma^T``.
+    ``Phi P Phi^T`` is formed as two in-place passes over the 16 possible non-zeros of F
+    (:data:`~kalnav_cli.core.kinematics.F_NONZEROS`, :func:`_phi_times`): ``P <- Phi P``, then
+    ``P <- P Phi^T``; the two triangles are then averaged, so P stays exactly symmetric.
+    Afterwards ``work`` holds that F (not ``F dt``), ``R_b2n`` and Omega at ``x_lin``.
+
+    Parameters
+    ----------
+    x_lin : numpy.ndarray, shape (8,)
+        The state the transition and the noise are evaluated at (not changed).
+    P : numpy.ndarray, shape (8, 8)
+        Symmetric covariance, replaced by the predicted covariance.
+    dt : float
+        Step (s), > 0.
+    q_body : numpy.ndarray, shape (8,)
+    work : tuple
+        Scratch space from :func:`predict_work`, overwritten.
+    transition : int
+        :data:`TRANSITION_JACOBIAN` or :data:`TRANSITION_SEED`.
+    """
     F, R, Om = work
-    trig = attitude_trig(x[PITCH], x[ROLL], x[YAW])
-    fill_system_jacobian(x[V], x[WZ], trig, F)
+    trig = attitude_trig(x_lin[PITCH], x_lin[ROLL], x_lin[YAW])
+    fill_system_jacobian(x_lin[V], x_lin[WZ], trig, F)
+    if transition == TRANSITION_SEED:
+        drop_coupling_partials(F)
     fill_rotation_nav_body(trig, R)
     fill_euler_rate_matrix(trig, Om)
     # P <- Phi P, then P <- (Phi P) Phi^T (the same pass on the transposed view)
@@ -90,7 +128,6 @@ def predict(x, P, dt, q_body, work):
             P[i, c] = value
             P[c, i] = value
     add_process_noise(P, R, Om, q_body, dt)
-    propagate_exact(x, dt, R)
 
 
 @jit

@@ -16,6 +16,11 @@ from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
 #: Below this turn angle (rad) over a step, the arc uses its Taylor series (SPEC 3.4).
 SMALL_TURN_RAD = 1e-6
 
+#: Covariance transitions (``filter.covariance_transition``): ``Phi = I + F dt`` with the system
+#: Jacobian, or the seed's uncoupled ``A(x)`` of 6.3.3 (SPEC 3.4 / E2).
+TRANSITION_JACOBIAN, TRANSITION_SEED = range(2)
+TRANSITION_NAMES = ("jacobian", "seed-6.3.3")
+
 
 @jit
 def state_derivative(x: np.ndarray) -> np.ndarray:
@@ -94,6 +99,34 @@ def fill_system_jacobian(v, wz, trig, F):
     F[YAW, PITCH] = wz * sth * cph / (cth * cth)
     F[YAW, ROLL] = -wz * sph / cth
     F[YAW, WZ] = cph / cth
+
+
+@jit
+def drop_coupling_partials(F):
+    """Turn the system Jacobian ``F`` (:func:`fill_system_jacobian`) into the rates of the seed's
+    "transition matrix" of 6.3.3, in place: ``A(x) = I + F_seed dt`` (SPEC 3.4 / E2).
+
+    ``F_seed`` keeps only the v and wz columns of F::
+
+        A[x,v] = -sps cth dt   A[y,v] = cps cth dt   A[z,v] = sth dt
+        A[theta,wz] = sph dt   A[phi,wz] = -tth cph dt   A[psi,wz] = cph/cth dt
+
+    ``A(x) x = x + f(x) dt``: it is the Euler state propagator, not the derivative of the step
+    map. The ten coupling partials it lacks (the pitch and yaw columns of the x and y rows, the
+    pitch column of the z row, the roll column of the pitch row, the pitch and roll columns of
+    the roll and yaw rows) are set to zero, so heading uncertainty never reaches the position
+    across the track: the report's "LKF mode" (seed 17).
+    """
+    F[X, PITCH] = 0.0
+    F[X, YAW] = 0.0
+    F[Y, PITCH] = 0.0
+    F[Y, YAW] = 0.0
+    F[Z, PITCH] = 0.0
+    F[PITCH, ROLL] = 0.0
+    F[ROLL, PITCH] = 0.0
+    F[ROLL, ROLL] = 0.0
+    F[YAW, PITCH] = 0.0
+    F[YAW, ROLL] = 0.0
 
 
 @jit

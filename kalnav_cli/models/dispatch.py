@@ -1,7 +1,7 @@
 """Model functions by sensor type: the module of each type and the replay loop's dispatch.
 
 Every model module defines the same functions (see :mod:`kalnav_cli.models.encoder`):
-``from_config, convert, noise_sigma`` (vectorised, used before the loop) and
+``from_config, convert, correct, noise_sigma`` (vectorised, used before the loop) and
 ``predict, jacobian`` (one reading, used inside the loop); steering adds ``applicable``.
 """
 
@@ -24,7 +24,7 @@ MODEL_MODULES = {
 }
 
 #: Width of the per-sensor parameter vectors handed to the loop.
-MAX_PARAMS = 8
+MAX_PARAMS = 9
 
 assert set(MODEL_MODULES) == set(SENSOR_TYPES)
 

@@ -7,6 +7,9 @@ The antenna sits at body offset ``a = lever_arm_body_m``; the fix is the antenna
 
 (columns x y z | v | pitch | roll | yaw | wz; SPEC 1.4 for the Euler axes). Each component
 is one row. Per-axis constant sigmas.
+
+Calibration (``bias_m`` b, nav frame): the fix reads ``h(x) + b``; a reading is corrected to
+``z - b``.
 """
 
 import numpy as np
@@ -15,17 +18,24 @@ from kalnav_cli.core.jit import jit
 from kalnav_cli.core.rotation import euler_axes_nav, rotation_nav_body
 from kalnav_cli.core.state import PITCH, ROLL, X, YAW
 
-SIGMA_X, SIGMA_Y, SIGMA_Z, LEVER_X, LEVER_Y, LEVER_Z = range(6)
+SIGMA_X, SIGMA_Y, SIGMA_Z, LEVER_X, LEVER_Y, LEVER_Z, BIAS_X, BIAS_Y, BIAS_Z = range(9)
 
 
 def from_config(params, wheelbase_m):
-    """Parameters from ``sigma_m`` (3) and ``lever_arm_body_m`` (3)."""
-    return np.array(list(params["sigma_m"]) + list(params["lever_arm_body_m"]), dtype=float)
+    """Parameters from ``sigma_m`` (3), ``lever_arm_body_m`` (3) and ``bias_m`` (3; absent:
+    zeros, no correction)."""
+    bias_m = params.get("bias_m", (0.0, 0.0, 0.0))
+    return np.array(list(params["sigma_m"]) + list(params["lever_arm_body_m"]) + list(bias_m), dtype=float)
 
 
 def convert(values, params):
     """Nav-frame coordinates (m) are used as they are, shape (n, 3)."""
     return values
+
+
+def correct(values, params):
+    """Calibrated fix ``z - bias`` (m, nav frame), shape (n, 3)."""
+    return values - params[BIAS_X:BIAS_Z + 1]
 
 
 def noise_sigma(z, params, component):

@@ -26,9 +26,11 @@ import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
 from kalnav_cli.core.ekf import (
-    apply_update, clamp_pitch, covariance_is_valid, predict, predict_work, project, scalar_update,
+    apply_update, clamp_pitch, covariance_is_valid, predict_with, predict_work, project, scalar_update,
 )
-from kalnav_cli.core.jit import jit
+from kalnav_cli.core.jit import jit, jit_cold
+from kalnav_cli.core.kinematics import TRANSITION_JACOBIAN
+from kalnav_cli.core.linearised import linearised_prediction, linearised_work, predict_linearised, reference_at
 from kalnav_cli.core.state import N_STATES, PITCH
 from kalnav_cli.core.zupt import zero_velocity_update
 from kalnav_cli.models.dispatch import measure, usable
@@ -90,21 +92,55 @@ def _count_clamp(x, limit_rad, t, carry, clock):
 
 
 @jit
-def predict_to(x, P, t, target, predict_step_s, q_body, work, hold):
-    """Predict in place from time ``t`` to ``target`` in equal sub-steps no longer than the
-    predict step; returns the new time (``t`` when ``target <= t``: only forward).
-    ``work`` is the scratch space of :func:`~kalnav_cli.core.ekf.predict`. With ``hold`` (zup
-    mode) the state and P are held and only the time moves."""
+def _sub_steps(t, target, predict_step_s, hold):
+    """Number and length of the equal sub-steps, no longer than the predict step, from ``t`` to
+    ``target``; none when the span is not positive, negligible (time stamps equal but for
+    rounding: a reading on an output time) or held (``hold``, zup mode)."""
     span = target - t
-    if span <= 0.0:
-        return t
     if span < NEGLIGIBLE_SPAN_S or hold:
-        return target  # time stamps equal but for rounding (a reading on an output time)
+        return 0, 0.0
     n_steps = max(1, int(math.ceil(span / predict_step_s - 1e-9)))
-    dt = span / n_steps
+    return n_steps, span / n_steps
+
+
+@jit
+def predict_to(x, P, t, target, predict_step_s, q_body, work, hold, transition):
+    """Predict in place from time ``t`` to ``target`` in equal sub-steps no longer than the
+    predict step (:func:`_sub_steps`); returns the new time (``t`` when ``target <= t``: only
+    forward). ``work`` is the scratch space of :func:`~kalnav_cli.core.ekf.predict`,
+    ``transition`` the covariance transition (:func:`~kalnav_cli.core.ekf.predict_with`). With
+    ``hold`` (zup mode) the state and P are held and only the time moves."""
+    n_steps, dt = _sub_steps(t, target, predict_step_s, hold)
     for _ in range(n_steps):
-        predict(x, P, dt, q_body, work)
-    return target
+        predict_with(x, P, dt, q_body, work, transition)
+    return max(t, target)
+
+
+@jit_cold
+def predict_to_reference(x, P, t, target, predict_step_s, q_body, work, hold, transition, ref_t, ref_x):
+    """:func:`predict_to` for the linearised filter: each sub-step about the reference track
+    ``ref_t``, ``ref_x`` (:func:`~kalnav_cli.core.linearised.predict_linearised`). Called, not
+    inlined (:func:`~kalnav_cli.core.jit.jit_cold`), like the other steps of the linearised
+    filter, so that the extended filter's loop stays as small."""
+    n_steps, dt = _sub_steps(t, target, predict_step_s, hold)
+    lin = linearised_work()
+    for i in range(n_steps):
+        predict_linearised(x, P, t + i * dt, dt, q_body, work, transition, ref_t, ref_x, lin)
+    return max(t, target)
+
+
+@jit_cold
+def _reference_now(t, ref_t, ref_x, x_ref):
+    """The reference at a reading's time into ``x_ref``, called, not inlined
+    (:func:`~kalnav_cli.core.linearised.reference_at`)."""
+    reference_at(t, ref_t, ref_x, x_ref)
+
+
+@jit_cold
+def _measure_about_reference(code, component, x, x_ref, params, H, angle):
+    """The linearised filter's predicted measurement ``h(x_ref) + H(x_ref) dx``, with ``H`` at
+    the reference written into ``H`` (:func:`~kalnav_cli.core.linearised.linearised_prediction`)."""
+    return linearised_prediction(measure(code, component, x_ref, params, H), H, x, x_ref, angle)
 
 
 @jit
@@ -135,8 +171,9 @@ def _updated(x, bx, by, bz, t, tau_s, pitch_limit_rad, carry, clock):
 
 @jit
 def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
-                         state_t, state_rows, state_P, hold, pitch_limit_rad, tau_s):
-    """Predict through and record every output time before ``t_limit`` (or at it, if inclusive).
+                         state_t, state_rows, state_P, hold, pitch_limit_rad, tau_s, transition, ref_t, ref_x):
+    """Predict through and record every output time before ``t_limit`` (or at it, if inclusive),
+    about the reference track ``ref_t``, ``ref_x`` when it has rows (the linearised filter).
 
     Rows go into the chunk's buffers at ``k - carry[_K_BASE]``; ``state_rows`` gets the state,
     whether the filter is in zup mode (``hold``) and, when the controller track is on, its
@@ -150,7 +187,11 @@ def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step
         t_out = t0 + k * output_step_s
         if t_out > t_limit or (t_out == t_limit and not inclusive):
             break
-        clock[_T] = predict_to(x, P, clock[_T], t_out, predict_step_s, q_body, work, hold)
+        if ref_t.shape[0] > 0:
+            clock[_T] = predict_to_reference(x, P, clock[_T], t_out, predict_step_s, q_body, work, hold, transition,
+                                             ref_t, ref_x)
+        else:
+            clock[_T] = predict_to(x, P, clock[_T], t_out, predict_step_s, q_body, work, hold, transition)
         if abs(x[PITCH]) > pitch_limit_rad:
             _count_clamp(x, pitch_limit_rad, t_out, carry, clock)
         r = k - base
@@ -180,10 +221,15 @@ def replay_events(
     state_t, state_rows, state_P,
     led_event, led_comp, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted, led_reason,
     sensor_measured, sensor_zupt_speed, sensor_zupt_withheld, options, reset_variance,
-    zupt, guard, rec_i, rec_f,
+    zupt, guard, rec_i, rec_f, transition, ref_t, ref_x,
 ):
     """Replay events ``begin:end``; the filter state is carried in ``x``, ``P``, ``clock``,
     ``carry``, ``zupt`` and ``guard``.
+
+    ``transition`` is the covariance transition (:func:`~kalnav_cli.core.ekf.predict_with`).
+    With a reference track (``ref_t``, ``ref_x`` with rows) the filter is the linearised one
+    (:mod:`~kalnav_cli.core.linearised`): predictions, measurement predictions and Jacobians are
+    taken about the reference, and ``x`` is the estimate ``x_ref + dx``.
 
     ``clock`` holds the current filter time, the first event time, the first pitch clamp and
     the controller track's offset; ``carry`` the next output and ledger rows, the first of each
@@ -206,6 +252,8 @@ def replay_events(
     comps = np.empty(3, dtype=np.int64)
     nu_prior = np.empty(3)
     s_prior = np.empty(3)
+    linearised = ref_t.shape[0] > 0
+    x_ref = np.empty(N_STATES)
     zupt_on = options[ZUPT_ON] > 0.0
     fail_on = options[FAIL_ON] > 0.0
     tau_s = options[CONTROL_TAU_S]
@@ -230,9 +278,14 @@ def replay_events(
         # (checked here first: a call with this many arrays costs more than the check)
         if carry[_K_OUT] - carry[_K_BASE] < state_t.shape[0] and t0 + carry[_K_OUT] * output_step_s < t_e:
             record_outputs_until(t_e, False, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
-                                 state_t, state_rows, state_P, zupt[Z_ON] == 1.0, limit, tau_s)
+                                 state_t, state_rows, state_P, zupt[Z_ON] == 1.0, limit, tau_s, transition,
+                                 ref_t, ref_x)
         if t_e - t_from >= NEGLIGIBLE_SPAN_S:
-            clock[_T] = predict_to(x, P, t_from, t_e, predict_step_s, q_body, work, hold)
+            if linearised:
+                clock[_T] = predict_to_reference(x, P, t_from, t_e, predict_step_s, q_body, work, hold, transition,
+                                                 ref_t, ref_x)
+            else:
+                clock[_T] = predict_to(x, P, t_from, t_e, predict_step_s, q_body, work, hold, transition)
             if abs(x[PITCH]) > limit:
                 _count_clamp(x, limit, t_e, carry, clock)
         else:
@@ -278,7 +331,10 @@ def replay_events(
             note_output(guard, s, t_e, event_z[e, 0], event_z[e, 1], event_z[e, 2])
 
         # Components that can be used; the rest get their reason now. The ledger shows the
-        # marginal prior innovation of each component and its sigma.
+        # marginal prior innovation of each component and its sigma. The linearised filter
+        # takes the model, its Jacobian and the discard rule at the reference (``x_ref``).
+        if linearised:
+            _reference_now(t_e, ref_t, ref_x, x_ref)
         first_row = row
         n_valid = 0
         for c in range(dim):
@@ -292,13 +348,16 @@ def replay_events(
                 reason = records.SENSOR_FAILED
             if reason == 0 and hold and not failed and sensor_zupt_withheld[s]:
                 reason = records.ZUPT
-            if reason == 0 and not usable(code, x, params):
+            if reason == 0 and not (usable(code, x_ref, params) if linearised else usable(code, x, params)):
                 reason = records.LOW_SPEED
             led_event[row] = e
             led_comp[row] = c
             led_reason[row] = reason
             if reason == 0:
-                h = measure(code, c, x, params, H)
+                if linearised:
+                    h = _measure_about_reference(code, c, x, x_ref, params, H, sensor_angle[s, c])
+                else:
+                    h = measure(code, c, x, params, H)
                 nu = z_c - h
                 if sensor_angle[s, c]:
                     nu = wrap_scalar(nu)
@@ -333,7 +392,10 @@ def replay_events(
             P_w[:] = P
             for i in range(n_valid):
                 c = comps[i]
-                h = measure(code, c, x_w, params, H)
+                if linearised:
+                    h = _measure_about_reference(code, c, x_w, x_ref, params, H, sensor_angle[s, c])
+                else:
+                    h = measure(code, c, x_w, params, H)
                 nu = event_z[e, c] - h
                 if sensor_angle[s, c]:
                     nu = wrap_scalar(nu)
@@ -383,7 +445,7 @@ def run_filter(
     sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
     x0, P0, predict_step_s, output_step_s, q_body, event_rows,
     sensor_measured=None, sensor_zupt_speed=None, sensor_zupt_withheld=None, options=None, reset_variance=None,
-    progress=None, sink=None,
+    transition=TRANSITION_JACOBIAN, reference=None, progress=None, sink=None,
 ):
     """Replay sorted events through the filter.
 
@@ -428,6 +490,14 @@ def run_filter(
         the controller track off, pitch clamped at 89 deg.
     reset_variance : numpy.ndarray, shape (8,), optional
         Variances a ``reinitialise`` recovery gives the states it resets; default diag(P0).
+    transition : int
+        Covariance transition: :data:`~kalnav_cli.core.kinematics.TRANSITION_JACOBIAN`
+        (``Phi = I + F dt``, the default) or ``TRANSITION_SEED`` (the seed's 6.3.3 ``A(x)``).
+    reference : tuple or None
+        None for the extended filter (the default); for the linearised filter (seed 4.1) the
+        reference track ``(t (m,), x (m, 8))``, times strictly increasing, m >= 2, covering the
+        events (:func:`~kalnav_cli.core.linearised.reference_at`). The states returned are
+        then ``x_ref + dx``.
     progress : callable, optional
         Called with the fraction of events done, between chunks of :data:`CHUNK_EVENTS`.
     sink : callable, optional
@@ -482,6 +552,7 @@ def run_filter(
     guard[:, :G_RUN_START] = 0.0  # the counts; the times and values start unknown
     log = _EventLog()
     loop_tail = (sensor_measured, sensor_zupt_speed, sensor_zupt_withheld, options, reset_variance)
+    ref_t, ref_x = _reference_arrays(reference)
     q_body = np.asarray(q_body, dtype=float)
     row_end = np.cumsum(event_rows)
     buffers = _ChunkBuffers()
@@ -500,7 +571,7 @@ def run_filter(
                 sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
                 predict_step_s, output_step_s, q_body,
                 x, P, clock, carry, states["t"], states["rows"], states["P"], *ledger.values(), *loop_tail,
-                zupt, guard, log.rec_i, log.rec_f,
+                zupt, guard, log.rec_i, log.rec_f, int(transition), ref_t, ref_x,
             )
             log.drain(carry)
         _hand_over(sink, states, ledger, carry, control)
@@ -511,7 +582,7 @@ def run_filter(
         carry[_K_BASE], carry[_ROW_BASE] = carry[_K_OUT], carry[_ROW]
         record_outputs_until(t_end, True, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
                              predict_work(), states["t"], states["rows"], states["P"], zupt[Z_ON] == 1.0,
-                             options[PITCH_LIMIT_RAD], options[CONTROL_TAU_S])
+                             options[PITCH_LIMIT_RAD], options[CONTROL_TAU_S], int(transition), ref_t, ref_x)
         _hand_over(sink, states, ledger, carry, control)
     if carry[_CLAMPS] > 0:
         log.add(records.PITCH_CLAMPED, -1, clock[_CLAMP_T], carry[_CLAMPS], clock[_CLAMP_PITCH],
@@ -521,6 +592,21 @@ def run_filter(
                status_event=int(carry[_STATUS_EVENT]), filter_events=log.result(), pitch_clamps=int(carry[_CLAMPS]),
                sensor_failed=guard[:, G_STATUS] == FAILED, options=options, sensor_measured=sensor_measured)
     return out
+
+
+def _reference_arrays(reference):
+    """The loop's reference arrays: none (no rows) for the extended filter, else the track as
+    contiguous floats, checked for shape and order (ValueError)."""
+    if reference is None:
+        return np.zeros(0), np.zeros((0, N_STATES))
+    ref_t = np.ascontiguousarray(reference[0], dtype=float)
+    ref_x = np.ascontiguousarray(reference[1], dtype=float)
+    if ref_t.ndim != 1 or ref_t.shape[0] < 2 or ref_x.shape != (ref_t.shape[0], N_STATES):
+        raise ValueError(f"reference: expected times (m,) and states (m, 8) with m >= 2, got {ref_t.shape} "
+                         f"and {ref_x.shape}")
+    if not np.all(np.diff(ref_t) > 0):
+        raise ValueError("reference: times must increase strictly")
+    return ref_t, ref_x
 
 
 def _outputs_before(t_last, k_out, n_out, t0, output_step_s):

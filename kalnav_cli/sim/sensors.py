@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kalnav_cli.core.angles import wrap
+from kalnav_cli.models.correction import deviation
 from kalnav_cli.models.registry import SENSOR_TYPES
 from kalnav_cli.sim.kinematics import body_to_nav
 
@@ -75,18 +76,6 @@ def true_values(name: str, truth, index: np.ndarray, vehicle) -> np.ndarray:
     return position
 
 
-def deviation(yaw_rad: np.ndarray, coefficients) -> np.ndarray:
-    """Compass deviation ``sum_k a_k cos(k psi) + b_k sin(k psi)`` (rad) at yaw ``psi`` (rad, shape (n,)).
-
-    ``coefficients`` is ``(a1, b1, a2, b2, ...)`` in rad.
-    """
-    total = np.zeros_like(yaw_rad)
-    for k, (a, b) in enumerate(zip(coefficients[::2], coefficients[1::2]), start=1):
-        # dev += a_k cos(k psi) + b_k sin(k psi)
-        total += a * np.cos(k * yaw_rad) + b * np.sin(k * yaw_rad)
-    return total
-
-
 def simulate_sensor(scenario, spec, truth, rng: np.random.Generator) -> Readings:
     """Readings of one sensor.
 
@@ -120,7 +109,7 @@ def simulate_sensor(scenario, spec, truth, rng: np.random.Generator) -> Readings
         values += spec.cubic_error * truth_values**3
     if spec.deviation_si:
         yaw = SENSOR_TYPES[spec.name].fields.index("yaw")
-        values[:, yaw] += deviation(truth_values[:, yaw], spec.deviation_si)
+        values[:, yaw] += deviation(truth_values[:, yaw], spec.deviation_si)[0]
     is_outlier = outlier_rank < round(spec.outlier_fraction * k)
     # gross error of the drawn size in a uniformly random direction of the field space
     unit = outlier_direction / np.linalg.norm(outlier_direction, axis=1, keepdims=True)

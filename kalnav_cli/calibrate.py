@@ -1,0 +1,420 @@
+"""Library use case of ``kalnav calibrate``: the batch calibration fits of logs, written as a new
+config and a report.
+
+::
+
+    from kalnav_cli.calibrate import calibrate, write_calibrated_config
+    run = calibrate(["drive.parquet"], load_config("car.toml"))
+    run.calibration.get("encoder", "scale_error").value
+    write_calibrated_config(run, "car-calibrated.toml")
+
+The readings are converted by each model (slant, heading convention, steering ratio) but NOT
+corrected by the config's calibration keys, so the fits find absolute values that replace the
+config's. Event times are the logged times plus the configured ``time_offset_s``, so a fitted
+time offset is a correction added to the configured one.
+"""
+
+import math
+import os
+import textwrap
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kalnav_cli.calibration import Calibration, SensorInfo, calibrate_readings
+from kalnav_cli.calibration.alignment import align
+from kalnav_cli.calibration.motion import Series, dead_reckon, field_series, gyro_heading
+from kalnav_cli.calibration.observability import ALIGN_WINDOW_S, MIN_WINDOW_FIXES
+from kalnav_cli.calibration.steering import reference_angle
+from kalnav_cli.config import Config
+from kalnav_cli.config.toml_text import dump_toml
+from kalnav_cli.config.validate import build_config
+from kalnav_cli.core.angles import wrap
+from kalnav_cli.core.state import STATE_NAMES
+from kalnav_cli.errors import ConfigError, LogFormatError, OutputError
+from kalnav_cli.io import read_table
+from kalnav_cli.io.logs import read_logs
+from kalnav_cli.io.writers import write_run
+from kalnav_cli.models.correction import deviation
+from kalnav_cli.models.dispatch import MODEL_MODULES
+from kalnav_cli.models.registry import SENSOR_TYPES
+from kalnav_cli.pipeline import build_sensor_table
+
+_DEG = 180.0 / math.pi
+
+#: Where an estimate goes: (sensor type, estimate name) -> (config key, list index or None,
+#: factor from the estimate's SI unit to the key's unit).
+CONFIG_KEYS = {
+    ("encoder", "scale_error"): ("scale_error", None, 1.0),
+    ("doppler", "scale_error"): ("scale_error", None, 1.0),
+    ("steering", "bias"): ("bias_deg", None, _DEG),
+    ("steering", "scale_error"): ("scale_error", None, 1.0),
+    ("steering", "cubic"): ("cubic_per_rad2", None, 1.0),
+    ("gyro", "bias"): ("bias_degps", None, _DEG),
+    ("compass", "bias"): ("bias_deg", None, _DEG),
+    **{("compass", f"deviation_{c}"): ("deviation_deg", i, _DEG) for i, c in enumerate(("a1", "b1", "a2", "b2"))},
+    **{("ahrs", f"{a}_bias"): ("bias_deg", i, _DEG) for i, a in enumerate(("pitch", "roll", "yaw"))},
+    **{("ahrs", f"yaw_deviation_{c}"): ("yaw_deviation_deg", i, _DEG) for i, c in enumerate(("a1", "b1", "a2", "b2"))},
+}
+
+#: The config key whose sigma a fit's residual misfit suggests: (type, estimate) -> (text, factor).
+SUGGESTED_SIGMA = {
+    ("steering", "bias"): ("sigma_deg = {:.2g}", _DEG),
+    ("gyro", "bias"): ("sigma_degps = {:.2g}", _DEG),
+    ("compass", "bias"): ("sigma_deg = {:.2g}", _DEG),
+    ("ahrs", "pitch_bias"): ("sigma_deg = {:.2g}", _DEG),
+    ("ahrs", "roll_bias"): ("sigma_deg = {:.2g}", _DEG),
+    ("ahrs", "yaw_bias"): ("yaw sigma = {:.2g} deg (sigma_deg * yaw_sigma_factor)", _DEG),
+    ("doppler", "scale_error"): ("speed sigma = {:.2g} m/s (noise model max(sigma_min_mps, scale_factor |v|))", 1.0),
+}
+
+#: A fitted time offset is written only when it is at least this many sigmas from zero; one
+#: consistent with zero would only move the clock by the fit's noise.
+MIN_OFFSET_SIGMAS = 2.0
+
+#: The yaw deviations fitted with a bias: (sensor type, bias estimate, deviation estimates'
+#: prefix, config key). A bias fitted without its deviation (less than a full turn) absorbed
+#: the deviation at the headings driven, so an older deviation is cleared, not kept beside it.
+DEVIATIONS = (
+    ("compass", "bias", "deviation_", "deviation_deg"),
+    ("ahrs", "yaw_bias", "yaw_deviation_", "yaw_deviation_deg"),
+)
+
+#: Why a suggested sigma is only a comment.
+SIGMA_NOT_APPLIED = (
+    "Suggested sigmas are the fits' residual misfits: they hold the reference's own errors (GPS, "
+    "gyro, speed) and any model misfit besides the sensor's noise, and a filter's sigma is a "
+    "tuning that also covers time-correlated errors the fit does not see; they are comments, "
+    "not applied.")
+
+
+@dataclass(frozen=True)
+class CalibrationRun:
+    """The fits of a set of logs and what they were made from.
+
+    Attributes
+    ----------
+    calibration : Calibration
+        The estimates and their observability notes.
+    config : Config
+        The config the logs were read with.
+    log_paths : tuple of str
+    reference_path : str or None
+        The truth/states table used as the fits' reference.
+    figures : dict
+        Arrays for the report's plots (:mod:`kalnav_cli.plots.calibration`): ``steering`` and
+        ``heading`` (sensor -> dict of arrays) and ``speed_windows`` (sensor -> dict).
+    """
+
+    calibration: Calibration
+    config: Config
+    log_paths: tuple
+    reference_path: "str | None"
+    figures: dict
+
+
+def calibrate(log_paths, config: Config, reference_path=None, sort=False) -> CalibrationRun:
+    """Read logs with ``config`` and fit every calibration the readings support.
+
+    Parameters
+    ----------
+    log_paths : sequence of str or Path
+    config : Config
+    reference_path : str or Path or None
+        A truth or states table (columns ``t`` and the 8 states, SI units, radians): the fits'
+        independent reference (:func:`~kalnav_cli.calibration.calibrate_readings`).
+    sort : bool
+        Sort out-of-order rows by time (as ``kalnav replay --sort``).
+
+    Raises
+    ------
+    KalnavError
+        Unreadable logs or reference, a reference without a state column.
+    """
+    sensors = build_sensor_table(config)
+    fields = {name: SENSOR_TYPES[t].fields for name, t in zip(sensors.names, sensors.types)}
+    log = read_logs(log_paths, fields, tuple(config.inputs.values()), sort=sort)
+    sensor_index = np.array([sensors.names.index(n) for n in log.sensor_names], dtype=np.int64)[log.sensor]
+    readings = {}
+    for i, name in enumerate(sensors.names):
+        rows = np.flatnonzero((sensor_index == i) & ~log.duplicate)
+        if rows.size:
+            t = log.t[rows] + config.sensors[name].time_offset_s
+            order = np.argsort(t, kind="stable")
+            readings[name] = (t[order], MODEL_MODULES[sensors.types[i]].convert(log.values[rows[order]],
+                                                                                 sensors.params[i]))
+    reference = None if reference_path is None else read_reference(reference_path)
+    infos = {name: SensorInfo(sensor.type, tuple(sensor.params.get("lever_arm_body_m", (0.0, 0.0, 0.0))))
+             for name, sensor in config.sensors.items()}
+    calibration = calibrate_readings(readings, infos, config.vehicle.wheelbase_m, reference)
+    figures = _figures(calibration, readings, infos, config.vehicle.wheelbase_m, reference)
+    return CalibrationRun(calibration, config, tuple(str(p) for p in log_paths),
+                          None if reference_path is None else str(reference_path), figures)
+
+
+def read_reference(path) -> tuple:
+    """``(t (m,), states (m, 8))`` of a truth or states table; LogFormatError naming a missing column."""
+    table = read_table(path)
+    for column in ("t",) + STATE_NAMES:
+        if column not in table:
+            raise LogFormatError(f"{path}: reference table has no column {column!r} "
+                                 f"(needs t, {', '.join(STATE_NAMES)})")
+    return (np.asarray(table["t"], float), np.column_stack([np.asarray(table[n], float) for n in STATE_NAMES]))
+
+
+def _figures(calibration: Calibration, readings: dict, infos: dict, wheelbase_m: float, reference) -> dict:
+    """The arrays of the report's plots, from the readings and the estimates."""
+    first = {}
+    for name, info in infos.items():
+        if name in readings:
+            first.setdefault(info.type, name)
+
+    def series(name, field):
+        return field_series(*readings[name], infos[name].type, field)
+
+    def value(name, parameter):
+        estimate = calibration.get(name, parameter) if name else None
+        return estimate.value if estimate is not None and estimate.determined else 0.0
+
+    truth = {} if reference is None else {n: Series(reference[0], np.unwrap(reference[1][:, i]) if n == "yaw"
+                                                    else reference[1][:, i]) for i, n in enumerate(STATE_NAMES)}
+    speed_name = first.get("encoder", first.get("doppler"))
+    gyro = first.get("gyro")
+    yaw_rate = Series(series(gyro, "wz").t, series(gyro, "wz").values - value(gyro, "bias")) if gyro \
+        else truth.get("wz")
+    speed = Series(series(speed_name, "v").t, series(speed_name, "v").values / (1.0 + value(speed_name, "scale_error"))) \
+        if speed_name else truth.get("v")
+    figures = {"steering": {}, "heading": {}, "speed_windows": {}}
+    for name, info in infos.items():
+        if name not in readings:
+            continue
+        if info.type == "steering" and yaw_rate is not None and speed is not None \
+                and calibration.get(name, "bias").determined:
+            steer = series(name, "steer")
+            alpha, moving = reference_angle(yaw_rate, speed, wheelbase_m, steer.t)
+            a = alpha[moving]
+            # z = b + (1 + k) alpha + c3 alpha^3
+            fitted = value(name, "bias") + (1.0 + value(name, "scale_error")) * a + value(name, "cubic") * a**3
+            figures["steering"][name] = {"alpha_rad": a, "reading_rad": steer.values[moving], "fitted_rad": fitted}
+        if info.type in ("compass", "ahrs"):
+            prefix = "yaw_" if info.type == "ahrs" else ""
+            if calibration.get(name, prefix + "bias").determined:
+                figures["heading"][name] = _heading_figure(calibration, name, prefix, series(name, "yaw"), truth)
+    if gyro and "gps" in first:
+        pitch = series(first["ahrs"], "pitch") if "ahrs" in first else truth.get("pitch")
+        heading = gyro_heading(series(gyro, "wz"), value(gyro, "bias"))
+        fixes = first["gps"]
+        x, y = series(fixes, "x"), series(fixes, "y")
+        for name, info in infos.items():
+            if info.type == "encoder" and name in readings and calibration.get(name, "scale_error").determined:
+                dr = dead_reckon(series(name, "v"), heading, pitch)
+                alignment = align(x.t, np.column_stack((x.values, y.values)), dr, infos[fixes].lever_arm_body_m[:2],
+                                  ALIGN_WINDOW_S, MIN_WINDOW_FIXES)
+                if alignment is not None:
+                    # k = 1/s - 1 per window;  sigma_k = sigma_s / s^2
+                    figures["speed_windows"][name] = {
+                        "start_s": alignment.start_s, "end_s": alignment.end_s,
+                        "scale_error": 1.0 / alignment.scale - 1.0,
+                        "sigma": alignment.scale_sigma / alignment.scale**2}
+    return figures
+
+
+def _heading_figure(calibration: Calibration, name: str, prefix: str, yaw: Series, truth: dict) -> dict:
+    """The fitted yaw error ``bias + dev(psi)`` over a full turn and, against a reference yaw, the
+    readings' errors."""
+    coefficients = [calibration.get(name, f"{prefix}deviation_{c}") for c in ("a1", "b1", "a2", "b2")]
+    coefficients = [c.value if c.determined else 0.0 for c in coefficients]
+    bias = calibration.get(name, prefix + "bias").value
+    psi = np.linspace(-math.pi, math.pi, 361)
+    figure = {"curve_psi_rad": psi, "curve_rad": bias + deviation(psi, coefficients)[0],
+              "psi_rad": np.zeros(0), "error_rad": np.zeros(0)}
+    if "yaw" in truth:
+        psi_ref, valid = truth["yaw"].at(yaw.t)
+        figure["psi_rad"] = wrap(psi_ref[valid])
+        figure["error_rad"] = wrap(yaw.values[valid] - psi_ref[valid])
+    return figure
+
+
+def calibrated_document(run: CalibrationRun) -> tuple:
+    """The input config's effective document with every determined value set.
+
+    Returns
+    -------
+    document : dict
+        Nested plain dict (:meth:`Config.to_dict`), values in the keys' units (deg for ``_deg``).
+    comments : dict
+        Key path (tuple) -> comment lines above it: value, sigma, method and data of each estimate.
+    header : list of str
+        The comment block at the top: provenance, the undetermined items and their reasons.
+    """
+    document, comments = run.config.to_dict(), {}
+    for estimate in run.calibration.estimates:
+        if not estimate.determined or _insignificant_offset(estimate):
+            continue
+        sensor = run.config.sensors[estimate.sensor]
+        table = document["sensors"][estimate.sensor]
+        if estimate.name == "time_offset_s":
+            # the fit's offset is a correction to the configured one (event times used it)
+            key, index, factor, value = "time_offset_s", None, 1.0, sensor.time_offset_s + estimate.value
+        else:
+            key, index, factor = CONFIG_KEYS[(sensor.type, estimate.name)]
+            value = estimate.value * factor
+        if index is None:
+            table[key] = value
+        else:
+            table[key] = list(table[key]) + [0.0] * (index + 1 - len(table[key]))
+            table[key][index] = value
+        comments.setdefault(("sensors", estimate.sensor, key), []).extend(_estimate_comment(sensor.type, estimate,
+                                                                                               factor))
+    _clear_stale_deviations(run, document, comments)
+    return document, comments, _header(run)
+
+
+def _determined(calibration: Calibration, sensor: str, name: str) -> bool:
+    """Whether the calibration has a determined estimate ``sensor.name``."""
+    return any(e.determined for e in calibration.estimates if (e.sensor, e.name) == (sensor, name))
+
+
+def _insignificant_offset(estimate) -> bool:
+    """A determined time offset within :data:`MIN_OFFSET_SIGMAS` sigmas of zero."""
+    return estimate.name == "time_offset_s" and abs(estimate.value) < MIN_OFFSET_SIGMAS * estimate.sigma
+
+
+def _clear_stale_deviations(run: CalibrationRun, document: dict, comments: dict) -> None:
+    """Empty a configured yaw deviation whose bias was refitted without a deviation (:data:`DEVIATIONS`)."""
+    for name, sensor in run.config.sensors.items():
+        for type_name, bias, prefix, key in DEVIATIONS:
+            table = document["sensors"][name]
+            if sensor.type != type_name or not table.get(key):
+                continue
+            if _determined(run.calibration, name, bias) and not _determined(run.calibration, name, f"{prefix}a1"):
+                old = ", ".join(f"{v:g}" for v in table[key])
+                table[key] = []
+                comments.setdefault(("sensors", name, key), []).append(
+                    f"cleared (was [{old}]): the deviation was not fitted and the {bias} above was fitted "
+                    "without one, so it holds the deviation at the headings driven")
+
+
+def _estimate_comment(type_name: str, estimate, factor: float) -> list:
+    unit = {1.0: estimate.unit, _DEG: estimate.unit.replace("rad", "deg")}[factor].replace("1", "").strip()
+    data = ", ".join(f"{k} {v:.6g}" if isinstance(v, float) else f"{k} {v}" for k, v in estimate.data.items())
+    lines = [f"{estimate.name} = {estimate.value * factor:.6g} +- {estimate.sigma * factor:.2g} {unit} "
+             f"(1 sigma): {estimate.method}" + (f"; data: {data}" if data else "")]
+    if estimate.note:
+        lines.append(f"caution: {estimate.note}")
+    if estimate.suggested_sigma is not None and (type_name, estimate.name) in SUGGESTED_SIGMA:
+        template, to_unit = SUGGESTED_SIGMA[(type_name, estimate.name)]
+        lines.append(f"suggested {template.format(estimate.suggested_sigma * to_unit)} from the fit's misfit "
+                     "(not applied; see the top of this file)")
+    return [line for text in lines for line in textwrap.wrap(text, 98, break_long_words=False)]
+
+
+def _header(run: CalibrationRun) -> list:
+    reference = f", reference {run.reference_path}" if run.reference_path else ""
+    lines = [f"Calibrated by kalnav calibrate from {', '.join(run.log_paths)} with the config "
+             f"{run.config.source}{reference}.",
+             "The fits used the readings converted but without the input config's calibration keys, so "
+             "the values below are absolute and replace them; a time_offset_s is the configured offset "
+             "plus the fitted correction. Each value written has its sigma, method and data in a comment "
+             "above it.", SIGMA_NOT_APPLIED]
+    missing = [e for e in run.calibration.estimates if not e.determined]
+    if missing:
+        lines.append("Not determined, not written (the input's values are kept):")
+        lines += [f"- {e.sensor}.{e.name}: {e.note}" for e in missing]
+    offsets = [e for e in run.calibration.estimates if e.determined and _insignificant_offset(e)]
+    if offsets:
+        lines.append(f"Time offsets within {MIN_OFFSET_SIGMAS:g} sigma of zero, not written:")
+        lines += [f"- {e.sensor}.time_offset_s: {e.value * 1e3:+.1f} +- {e.sigma * 1e3:.1f} ms" for e in offsets]
+    cautions = [e for e in run.calibration.estimates if e.determined and e.note]
+    if cautions:
+        lines.append("Written with a caution:")
+        lines += [f"- {e.sensor}.{e.name}: {e.note}" for e in cautions]
+    return [line for text in lines for line in (textwrap.wrap(text, 98, break_long_words=False,
+                                                              subsequent_indent="  " if text[0] == "-" else "")
+                                                or [""])]
+
+
+def write_calibrated_config(run: CalibrationRun, out_path, force=False, protected=()) -> Path:
+    """Write the calibrated config (:func:`calibrated_document`) atomically.
+
+    Parameters
+    ----------
+    run : CalibrationRun
+    out_path : str or Path
+    force : bool
+        Replace an existing file (never an input).
+    protected : sequence of str or Path
+        Input files that must not be written over, besides the run's config, logs and reference.
+
+    Raises
+    ------
+    OutputError
+        ``out_path`` is an input file, or exists without ``force``.
+    ConfigError
+        A calibrated value outside its key's range (the message names the key).
+    """
+    out = Path(out_path)
+    inputs = [*run.log_paths, *protected, *([run.reference_path] if run.reference_path else [])]
+    if not run.config.source.startswith("<"):
+        inputs.append(run.config.source)
+    for path in inputs:
+        if out.exists() and Path(path).exists() and os.path.samefile(out, path):
+            raise OutputError(f"{out}: is an input ({path}); the calibrated config is never written over an input")
+    if out.exists() and not force:
+        raise OutputError(f"{out}: exists (use --force to replace it)")
+    document, comments, header = calibrated_document(run)
+    text = dump_toml(document, lambda parts: comments.get(parts, ()), header)
+    try:
+        build_config(tomllib.loads(text), str(out))
+    except ConfigError as err:
+        raise ConfigError(f"calibrated value not accepted: {err}") from None
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = out.parent / f".{out.name}.{os.getpid()}.tmp"
+    # created with the umask's permissions, then renamed over the target in one step
+    with os.fdopen(os.open(staging, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666), "w", encoding="utf-8") as handle:
+        handle.write(text)
+    os.replace(staging, out)
+    return out
+
+
+def report_markdown(run: CalibrationRun, figures=()) -> str:
+    """report.md: every estimate (value, sigma, method, data, note), the observability warnings
+    and the figures (file names ``figures``)."""
+    lines = ["# kalnav calibrate", "", f"Logs: {', '.join(run.log_paths)}; config: {run.config.source}"
+             + (f"; reference: {run.reference_path}" if run.reference_path else "") + ".", "",
+             "The readings were converted (slant, heading convention, steering ratio) but not corrected by the "
+             "config's calibration keys: the values are absolute. Values in SI units and radians, as fitted.", "",
+             "| sensor | parameter | value | sigma | unit | method | data | note |", "|---|---|---|---|---|---|---|---|"]
+    for e in run.calibration.estimates:
+        data = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in e.data.items())
+        value = "not determined" if not e.determined else f"{e.value:.6g}"
+        sigma = "" if e.sigma is None else f"{e.sigma:.2g}"
+        cells = (e.sensor, e.name, value, sigma, e.unit, e.method, data, e.note or "")
+        lines.append("| " + " | ".join(str(c).replace("|", "/") for c in cells) + " |")
+    lines += ["", "## Observability warnings", ""]
+    lines += [f"- {w}" for w in run.calibration.warnings] or ["None."]
+    lines += ["", "## Suggested sigmas", "", SIGMA_NOT_APPLIED, ""]
+    for e in run.calibration.estimates:
+        if e.suggested_sigma is not None:
+            lines.append(f"- {e.sensor}.{e.name}: residual misfit {e.suggested_sigma:.3g} (SI unit of the reading)")
+    if figures:
+        lines += ["", "## Figures", ""] + [f"![{name}]({name})" for name in figures]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(run: CalibrationRun, report_dir, force=False) -> Path:
+    """report.md and the PNG figures into ``report_dir`` (:func:`~kalnav_cli.io.write_run`: atomic,
+    an existing non-empty folder only with ``force``)."""
+    from kalnav_cli.plots import calibration as plots  # matplotlib only when a report is made
+
+    images = {}
+    for name, arrays in run.figures["steering"].items():
+        images[f"steering_{name}.png"] = plots.steering_figure(name, arrays)
+    for name, arrays in run.figures["heading"].items():
+        images[f"heading_{name}.png"] = plots.heading_figure(name, arrays)
+    for name, arrays in run.figures["speed_windows"].items():
+        images[f"speed_windows_{name}.png"] = plots.speed_windows_figure(name, arrays)
+    documents = {"report.md": report_markdown(run, tuple(images)), **images}
+    return write_run(report_dir, {}, documents, force=force, input_paths=run.log_paths)

@@ -1,0 +1,36 @@
+"""``kalnav calibrate LOG... --config C --out calibrated.toml``: batch calibration fits of the
+logs, written as a new config (and ``--report DIR``)."""
+
+import click
+
+from kalnav_cli.cli.options import config_option
+
+
+@click.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
+@config_option
+@click.option("--out", "out_path", type=click.Path(dir_okay=False), required=True,
+              help="The calibrated config to write (never an input file).")
+@click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
+              help="Folder for report.md and the fit plots.")
+@click.option("--reference", "reference_path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Truth or states table (t and the 8 states) as the fits' independent reference.")
+@click.option("--sort", is_flag=True, help="Sort out-of-order rows by time.")
+@click.option("--force", is_flag=True, help="Replace an existing --out file and --report folder.")
+def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, force):
+    """Fit encoder, Doppler and steering scale and bias, gyro and AHRS biases, compass deviation
+    and time offsets from LOG(s); write a config with the determined values, each commented with
+    its sigma and method. What the logs cannot determine is reported, not written."""
+    from kalnav_cli.calibrate import calibrate as run_calibration
+    from kalnav_cli.calibrate import write_calibrated_config, write_report
+    from kalnav_cli.config import load_config
+
+    run = run_calibration(logs, load_config(config_path), reference_path, sort=sort)
+    path = write_calibrated_config(run, out_path, force=force)
+    estimates = run.calibration.estimates
+    determined = sum(e.determined for e in estimates)
+    for warning in run.calibration.warnings:
+        click.echo(f"kalnav calibrate: warning: {warning}", err=True)
+    if report_dir:
+        click.echo(f"kalnav calibrate: report in {write_report(run, report_dir, force=force)}")
+    click.echo(f"kalnav calibrate: {determined} of {len(estimates)} parameters determined; wrote {path}")

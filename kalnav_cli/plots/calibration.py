@@ -1,0 +1,54 @@
+"""Figures of ``kalnav calibrate --report``: the steering fit and its residuals, the yaw error
+against heading, the speed scale per alignment window. Each reads only the arrays of
+:attr:`kalnav_cli.calibrate.CalibrationRun.figures` (SI units, rad; drawn in degrees)."""
+
+import numpy as np
+
+from kalnav_cli.plots.render import figure_bytes, fixed_style, new_figure
+
+_DEG = 180.0 / np.pi
+
+
+def steering_figure(name: str, arrays: dict) -> bytes:
+    """Reading against the reference road-wheel angle with the fitted curve; residuals below (PNG)."""
+    alpha, reading, fitted = (arrays[k] * _DEG for k in ("alpha_rad", "reading_rad", "fitted_rad"))
+    order = np.argsort(alpha)
+    with fixed_style():
+        fig, axes = new_figure(6.5, 5.5, rows=2, sharex=True)
+        top, bottom = axes[:, 0]
+        top.plot(alpha, reading, ".", ms=2, alpha=0.4, label="readings")
+        top.plot(alpha[order], fitted[order], "-", color="C3", label="fit b + (1+k) a + c3 a^3")
+        top.set(ylabel="reading (deg)", title=f"{name}: reading vs atan(L wz / v)")
+        top.legend(loc="upper left")
+        bottom.plot(alpha, reading - fitted, ".", ms=2, alpha=0.4)
+        bottom.axhline(0.0, color="k", lw=0.8)
+        bottom.set(xlabel="reference road-wheel angle (deg)", ylabel="residual (deg)")
+        return figure_bytes(fig, "png")
+
+
+def heading_figure(name: str, arrays: dict) -> bytes:
+    """The fitted yaw error ``bias + dev(psi)`` over heading, with the readings' errors against a
+    reference yaw when there is one (PNG)."""
+    with fixed_style():
+        fig, axes = new_figure(6.5, 3.5)
+        ax = axes[0, 0]
+        if arrays["psi_rad"].size:
+            ax.plot(arrays["psi_rad"] * _DEG, arrays["error_rad"] * _DEG, ".", ms=2, alpha=0.3,
+                    label="reading - reference yaw")
+        ax.plot(arrays["curve_psi_rad"] * _DEG, arrays["curve_rad"] * _DEG, "-", color="C3",
+                label="fit: bias + deviation")
+        ax.set(xlabel="yaw (deg, 0 = north, CCW)", ylabel="yaw error (deg)", xlim=(-180, 180),
+               title=f"{name}: yaw error against heading")
+        ax.legend(loc="upper right")
+        return figure_bytes(fig, "png")
+
+
+def speed_windows_figure(name: str, arrays: dict) -> bytes:
+    """Scale error of each alignment window with its 1-sigma bar, at the window's middle (PNG)."""
+    with fixed_style():
+        fig, axes = new_figure(6.5, 3.0)
+        ax = axes[0, 0]
+        middle = (arrays["start_s"] + arrays["end_s"]) / 2.0
+        ax.errorbar(middle, arrays["scale_error"] * 100.0, yerr=arrays["sigma"] * 100.0, fmt="o", ms=3)
+        ax.set(xlabel="time (s)", ylabel="scale error (%)", title=f"{name}: scale error per window vs GPS")
+        return figure_bytes(fig, "png")

@@ -1,0 +1,150 @@
+"""``kalnav calibrate`` (issue 5): the calibrated config, its comments, the drift it saves, the
+report's warnings, refusals."""
+
+import dataclasses
+import math
+import tomllib
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from kalnav_cli.alterations import parse_alterations
+from kalnav_cli.calibrate import calibrate, calibrated_document, write_calibrated_config, write_report
+from kalnav_cli.calibration import Calibration
+from kalnav_cli.calibration.estimates import undetermined
+from kalnav_cli.cli.main import cli
+from kalnav_cli.config import DEFAULT_CONFIG_PATH, load_config
+from kalnav_cli.errors import OutputError
+from kalnav_cli.io.writers import write_run
+from kalnav_cli.pipeline import replay
+from kalnav_cli.sim import simulate
+from kalnav_cli.truth import horizontal_error, state_errors
+
+SEED = 1
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory):
+    """The calibration drive written as a log and truth, its calibration and the calibrated config."""
+    folder = tmp_path_factory.mktemp("calibration")
+    sim = simulate("calibration", SEED)
+    write_run(folder / "sim", {"log": sim.log, "truth": sim.truth}, {})
+    log = folder / "sim" / "log.parquet"
+    run = calibrate([log], load_config())
+    out = write_calibrated_config(run, folder / "calibrated.toml")
+    return {"sim": sim, "log": log, "truth": folder / "sim" / "truth.parquet", "run": run, "out": out,
+            "folder": folder}
+
+
+def value(run, sensor, name):
+    return run.calibration.get(sensor, name).value
+
+
+def test_written_config_loads_with_the_estimates_in_the_keys_units(drive):
+    run, config = drive["run"], load_config(drive["out"])
+    params = {name: sensor.params for name, sensor in config.sensors.items()}
+    assert params["encoder"]["scale_error"] == value(run, "encoder", "scale_error")
+    assert params["doppler"]["scale_error"] == value(run, "doppler", "scale_error")
+    assert params["steering"]["bias_deg"] == pytest.approx(math.degrees(value(run, "steering", "bias")), rel=1e-15)
+    assert params["steering"]["cubic_per_rad2"] == value(run, "steering", "cubic")
+    assert params["gyro"]["bias_degps"] == pytest.approx(math.degrees(value(run, "gyro", "bias")), rel=1e-15)
+    deviation = [math.degrees(value(run, "compass", f"deviation_{c}")) for c in ("a1", "b1", "a2", "b2")]
+    assert params["compass"]["deviation_deg"] == pytest.approx(deviation, rel=1e-15)
+    # AHRS pitch and roll: no attitude reference, the input's zeros kept; the yaw bias written
+    assert params["ahrs"]["bias_deg"][:2] == (0.0, 0.0)
+    assert params["ahrs"]["bias_deg"][2] == pytest.approx(math.degrees(value(run, "ahrs", "yaw_bias")), rel=1e-15)
+    # a time offset within 2 sigma of zero is not written (steering: 1.7 +- 9.2 ms), and is listed
+    offset = run.calibration.get("steering", "time_offset_s")
+    assert abs(offset.value) < 2 * offset.sigma and config.sensors["steering"].time_offset_s == 0.0
+    assert (f"# - steering.time_offset_s: {offset.value * 1e3:+.1f} +- {offset.sigma * 1e3:.1f} ms"
+            in drive["out"].read_text())
+    # the issue's tolerances hold for what was written
+    assert params["encoder"]["scale_error"] == pytest.approx(0.03, abs=0.003)
+    assert params["steering"]["bias_deg"] == pytest.approx(1.5, abs=0.15)
+    assert params["compass"]["bias_deg"] == pytest.approx(4.0, abs=0.5)
+    assert params["gyro"]["bias_degps"] == pytest.approx(0.5, abs=0.05)
+    # every other key is the input's
+    assert config.filter == load_config().filter and config.sensors["gps"].params["sigma_m"] == (1.5, 1.5, 3.0)
+
+
+def test_comments_carry_sigma_method_and_the_undetermined_items(drive):
+    text = drive["out"].read_text()
+    sigma = math.degrees(drive["run"].calibration.get("steering", "bias").sigma)
+    block = text[text.index("[sensors.steering]"):]
+    above = block[:block.index("\nbias_deg = ")]
+    assert f"# bias = {math.degrees(value(drive['run'], 'steering', 'bias')):.6g} +- {sigma:.2g} deg (1 sigma): " \
+           "steering angle vs atan(L wz / v)" in above
+    assert "# suggested sigma_deg = " in above and "not applied" in above
+    header = text[:text.index("[filter]")]
+    assert "# - ahrs.pitch_bias: no attitude reference" in header and "without the input config's" in header
+    assert "pitch_bias =" not in text.replace("# - ahrs.pitch_bias", "")
+    assert tomllib.loads(text)["sensors"]["encoder"]["scale_error"] == value(drive["run"], "encoder", "scale_error")
+
+
+def final_drift_percent(log, config, truth_path):
+    """Final horizontal error as % of the distance, dead reckoning (GPS and survey withheld)."""
+    from kalnav_cli.io import read_table
+
+    truth = read_table(truth_path)
+    result = replay([log], config=config, alterations=parse_alterations(drop=("gps", "survey")))
+    error = horizontal_error(state_errors(result.tables["states"], truth))[-1]
+    return 100.0 * error / np.asarray(truth["distance_m"])[-1]
+
+
+def test_calibrated_dead_reckoning_drifts_at_least_3x_less(drive):
+    before = final_drift_percent(drive["log"], load_config(), drive["truth"])
+    after = final_drift_percent(drive["log"], load_config(drive["out"]), drive["truth"])
+    print(f"dead-reckoning drift: {before:.2f} % uncalibrated, {after:.2f} % calibrated")
+    assert after * 3.0 <= before
+    assert before > 1.0  # the errors of the drive are there to be calibrated
+
+
+def test_cli_warns_writes_the_report_and_refuses_an_input_as_out(drive, tmp_path):
+    args = ["calibrate", str(drive["log"]), "--out", str(tmp_path / "c.toml"), "--report", str(tmp_path / "report")]
+    result = CliRunner().invoke(cli, args, prog_name="kalnav", catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    assert "kalnav calibrate: warning: ahrs.pitch_bias: no attitude reference" in result.stderr
+    assert "21 of 23 parameters determined" in result.stdout
+    report = (tmp_path / "report" / "report.md").read_text()
+    assert "## Observability warnings\n\n- ahrs.pitch_bias: no attitude reference" in report
+    assert "| encoder | scale_error | 0.0310444 |" in report
+    assert sorted(p.name for p in (tmp_path / "report").iterdir()) == [
+        "heading_ahrs.png", "heading_compass.png", "report.md", "speed_windows_encoder.png", "steering_steering.png"]
+    refused = CliRunner().invoke(cli, ["calibrate", str(drive["log"]), "--config", str(tmp_path / "c.toml"),
+                                       "--out", str(tmp_path / "c.toml"), "--force"], prog_name="kalnav")
+    assert refused.exit_code == 1
+    assert refused.stderr == (f"kalnav: error: {tmp_path / 'c.toml'}: is an input ({tmp_path / 'c.toml'}); "
+                              "the calibrated config is never written over an input\n")
+
+
+def test_existing_out_needs_force_and_a_reference_determines_the_ahrs_tilt_biases(drive):
+    with pytest.raises(OutputError, match="exists \\(use --force"):
+        write_calibrated_config(drive["run"], drive["out"])
+    run = calibrate([drive["log"]], load_config(DEFAULT_CONFIG_PATH), reference_path=drive["truth"])
+    assert math.degrees(value(run, "ahrs", "pitch_bias")) == pytest.approx(0.3, abs=0.05)
+    assert math.degrees(value(run, "ahrs", "roll_bias")) == pytest.approx(-0.2, abs=0.05)
+    assert run.reference_path == str(drive["truth"])
+    report = (write_report(run, drive["folder"] / "with-reference") / "report.md").read_text()
+    assert "## Observability warnings\n\nNone.\n\n## Suggested sigmas" in report
+
+
+def test_a_bias_refitted_without_its_deviation_clears_the_configured_deviation(drive):
+    """Less than a full turn: the compass bias is fitted, its deviation is not; the bias then
+    holds the deviation at the headings driven, so the input's deviation_deg is emptied."""
+    run = drive["run"]
+    estimates = tuple(
+        undetermined(e.sensor, e.name, e.unit, e.method, "fewer than a full turn: compass deviation not fitted")
+        if (e.sensor, e.name[:10]) == ("compass", "deviation_") else e
+        for e in run.calibration.estimates)
+    config = load_config(None, ["sensors.compass.deviation_deg=[1.0, 2.0, 0.5, 0.25]"])
+    partial = dataclasses.replace(run, calibration=Calibration(estimates), config=config)
+    document, comments, _ = calibrated_document(partial)
+    assert document["sensors"]["compass"]["deviation_deg"] == []
+    assert document["sensors"]["compass"]["bias_deg"] == pytest.approx(math.degrees(value(run, "compass", "bias")))
+    (note,) = [line for line in comments[("sensors", "compass", "deviation_deg")] if line.startswith("cleared")]
+    assert note.startswith("cleared (was [1, 2, 0.5, 0.25]): the deviation was not fitted")
+    # with the deviation fitted, it is written as fitted
+    document, _, _ = calibrated_document(dataclasses.replace(run, config=config))
+    assert document["sensors"]["compass"]["deviation_deg"] == pytest.approx(
+        [math.degrees(value(run, "compass", f"deviation_{c}")) for c in ("a1", "b1", "a2", "b2")])

@@ -166,8 +166,16 @@ def _health_markdown(health) -> list:
 
 
 def _run_notes_markdown(summary) -> list:
-    """The Alterations and Initialisation sections, for the runs that have them."""
+    """The Filter mode, Alterations and Initialisation sections, for the runs that have them."""
     lines = []
+    mode = summary.get("filter_mode")
+    if mode is not None:
+        lines += [f"## Filter mode: {mode['mode']}", "", f"- covariance transition: {mode['covariance_transition']}"]
+        if mode["mode"] == "lkf":
+            span = mode["reference_span_s"]
+            lines.append(f"- reference: {mode['reference_source']} ({mode['reference_rows']} rows, "
+                         f"{span[0]:.3f} to {span[1]:.3f} s)")
+        lines.append("")
     altered = summary.get("alterations")
     if altered is not None:
         specs = " ".join(f"`{spec}`" for spec in altered["specs"]) or "none (time offsets of the config)"

@@ -53,6 +53,7 @@ from kalnav_cli.sim import simulate
 from kalnav_cli.sim.route import stop, straight, turn
 from kalnav_cli.sim.scenario import Scenario
 from kalnav_cli.sim.scenarios import SAMPLE_SENSORS, SAMPLE_VEHICLE
+from kalnav_cli.summary import summary_markdown
 from kalnav_cli.truth import covariance_matrices, nees, state_errors
 
 #: The ten coupling partials of I + F dt that the seed's A(x) lacks (SPEC 3.4).
@@ -295,6 +296,11 @@ def test_reference_run_folder_is_read_and_must_cover_the_log(short_drives, tmp_p
     note = lkf.summary["filter_mode"]
     assert note["reference_rows"] == ekf.tables["states"]["t"].size
     assert len(note["reference_states_sha256"]) == 64
+    markdown = summary_markdown(lkf.summary)
+    assert "## Filter mode: lkf\n\n- covariance transition: jacobian\n" in markdown
+    assert (f"- reference: the states table {tmp_path / 'ekf' / 'states.parquet'} of a previous run "
+            f"({note['reference_rows']} rows, 0.000 to 60.000 s)") in markdown
+    assert "## Filter mode" not in summary_markdown(ekf.summary)
     # the states table reports x = x_ref + dx: close to the EKF whose track is the reference
     assert np.abs(lkf.tables["states"]["x"] - ekf.tables["states"]["x"]).max() < 1.0
     # a reference that ends 30 s before the log does not cover it

@@ -272,7 +272,8 @@ def accuracy(run_dir, truth_path) -> dict:
         "truth_sha256": file_sha256(truth_path),
         "horizontal_rms": float(np.sqrt(np.mean(horizontal**2))),
         "horizontal_max": float(np.max(horizontal)),
-        "mean_nees": float(np.mean(nees(errors, covariance_matrices(_run_table(run_dir, "covariance"))))),
+        # over the rows where NEES is defined (P positive definite)
+        "mean_nees": float(np.nanmean(nees(errors, covariance_matrices(_run_table(run_dir, "covariance"))))),
     }
 
 

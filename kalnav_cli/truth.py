@@ -44,8 +44,14 @@ def covariance_matrices(covariance):
 
 
 def nees(errors, P):
-    """Normalised estimation error squared ``e^T P^-1 e`` per row, shape (n,)."""
-    return np.einsum("ki,ki->k", errors, np.linalg.solve(P, errors[:, :, None])[:, :, 0])
+    """Normalised estimation error squared ``e^T P^-1 e`` per row, shape (n,); NaN where P is
+    not positive definite (a state known exactly, as x, y, z at the start with
+    ``filter.init = "relative"``), where it is undefined."""
+    result = np.full(len(errors), np.nan)
+    definite = np.linalg.eigvalsh(P)[:, 0] > 0.0
+    e = errors[definite]
+    result[definite] = np.einsum("ki,ki->k", e, np.linalg.solve(P[definite], e[:, :, None])[:, :, 0])
+    return result
 
 
 def horizontal_error(errors):

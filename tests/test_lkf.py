@@ -5,7 +5,6 @@ import math
 import os
 import subprocess
 import sys
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -50,9 +49,6 @@ from kalnav_cli.pipeline import prepare_replay, replay, write_outputs
 from kalnav_cli.plots.ellipse import ellipse_axes
 from kalnav_cli.replay.engine import ledger_rows, run_filter
 from kalnav_cli.sim import simulate
-from kalnav_cli.sim.route import stop, straight, turn
-from kalnav_cli.sim.scenario import Scenario
-from kalnav_cli.sim.scenarios import SAMPLE_SENSORS, SAMPLE_VEHICLE
 from kalnav_cli.summary import summary_markdown
 from kalnav_cli.truth import covariance_matrices, nees, state_errors
 
@@ -316,16 +312,6 @@ def test_reference_run_folder_is_read_and_must_cover_the_log(short_drives, tmp_p
         prepare_replay([path], load_config(None, ["filter.mode=lkf", f"filter.reference={tmp_path / 'none'}"]))
 
 
-#: The straight drive with a poor heading sensor of the report's finding (seed 17): a right turn
-#: onto a heading of about -60 deg, then 50 s straight at 10 m/s; encoder, gyro and a compass of
-#: 20 deg sigma, no GPS.
-POOR_HEADING = Scenario(
-    name="poor-heading", duration_s=60.0, legs=(stop(2.0), turn(-60.0, 60.0, 8.0), straight(600.0, 10.0)),
-    sensors=(SAMPLE_SENSORS["encoder"], SAMPLE_SENSORS["gyro"],
-             replace(SAMPLE_SENSORS["compass"], sigma_si=(math.radians(20.0),))),
-    vehicle=SAMPLE_VEHICLE, grid_rate_hz=200.0)
-
-
 def final_ellipse(states, covariance):
     """1-sigma semi-axes (m) of the final position error ellipse and its major axis' angle to
     the direction of travel (deg, in [-90, 90))."""
@@ -340,7 +326,7 @@ def test_heading_uncertainty_grows_across_the_track_with_jacobian_and_along_it_w
     """The report's finding (seed 17): in EKF mode (Phi = I + F dt) the position ellipse's
     major axis grows across the direction of travel; with the seed's A(x) along it."""
     path = tmp_path / "poor_heading.parquet"
-    write_table(path, simulate(POOR_HEADING, 1).log, "parquet")
+    write_table(path, simulate("poor_heading", 1).log, "parquet")
     found = {}
     for transition in ("jacobian", "seed-6.3.3"):
         result = replay([path], overrides=["sensors.compass.sigma_deg=20", "filter.init=relative",

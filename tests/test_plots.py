@@ -181,6 +181,12 @@ def test_truth_comparison_scores_only_the_covered_span():
     np.testing.assert_allclose(result.nees, 8 * 0.25)
     assert result.notes == ["truth covers t = 1 to 3 s: 2 of 5 state rows outside it are not scored"]
     assert compare_with_truth(states, covariance, {**truth, "t": np.array([10.0, 11.0])}) is None
+    # a row whose P is singular (x known exactly, filter.init = relative) has no NEES, and says so
+    covariance[covariance_column(0, 0)][1] = 0.0
+    result = compare_with_truth(states, covariance, truth)
+    assert np.isnan(result.nees[0]) and result.nees[1:].tolist() == [2.0, 2.0]
+    assert result.notes[-1] == ("NEES undefined at 1 of 3 state rows where P is singular (a state known exactly, "
+                                "e.g. the start position with filter.init = relative)")
 
 
 # ---------------------------------------------------------------- whole runs

@@ -23,7 +23,7 @@ DEG = math.pi / 180.0
 DEFAULT_TOML = Path(__file__).resolve().parent.parent / "kalnav_cli" / "config" / "default.toml"
 
 
-SEEDS = {"urban": 1, "hilly": 2, "clean": 7, "bench": 0, "calibration": 1}
+SEEDS = {"urban": 1, "hilly": 2, "clean": 7, "bench": 0, "calibration": 1, "poor_heading": 1}
 
 
 @functools.cache
@@ -158,7 +158,11 @@ def test_drive_starts_at_rest_at_the_origin_heading_north_and_level(clean_run):
     assert start == {name: 0.0 for name in TRUTH_COLUMNS}
 
 
-@pytest.mark.parametrize("name", sorted(SCENARIOS))
+#: The drives (poor_heading is one turn and a straight line on the flat, on purpose).
+DRIVES = sorted(set(SCENARIOS) - {"poor_heading"})
+
+
+@pytest.mark.parametrize("name", DRIVES)
 def test_routes_turn_both_ways_stop_and_change_height(name):
     truth = run_of(name).truth
     assert truth["wz"].max() > 0.2 and truth["wz"].min() < -0.2
@@ -380,7 +384,7 @@ def test_invalid_scenarios_are_rejected_with_the_parameter_named(change, message
 def test_unknown_sensor_and_scenario_and_bad_seed_are_rejected():
     with pytest.raises(ModelError, match=r"sensors.odometer: unknown sensor type 'odometer' \(known: ahrs, compass"):
         replace(CLEAN, sensors=(replace(SAMPLE_SENSORS["encoder"], name="odometer"),))
-    with pytest.raises(ModelError, match=r"unknown scenario 'rural' \(known: bench, calibration, clean, hilly, urban\)"):
+    with pytest.raises(ModelError, match=r"unknown scenario 'rural' \(known: bench, calibration, clean, hilly, poor_heading, urban\)"):
         simulate("rural", 1)
     for seed in (-1, 1.5, True, "1"):
         with pytest.raises(ModelError, match="seed: expected an integer >= 0"):

@@ -1,6 +1,7 @@
 """Filter diagnostics: innovations and NIS per sensor, state sigmas, and against truth the
 state errors and the NEES, each with its consistency band."""
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -193,7 +194,12 @@ def compare_with_truth(states, covariance, truth):
             f"truth covers t = {truth['t'][0]:g} to {truth['t'][-1]:g} s: {int(np.sum(~inside))} of {t.size} "
             "state rows outside it are not scored"
         )
-    return TruthComparison(kept["t"], errors, sigmas, nees(errors, P), notes)
+    values = nees(errors, P)
+    undefined = int(np.isnan(values).sum())
+    if undefined:
+        notes.append(f"NEES undefined at {undefined} of {values.size} state rows where P is singular (a state "
+                     "known exactly, e.g. the start position with filter.init = relative)")
+    return TruthComparison(kept["t"], errors, sigmas, values, notes)
 
 
 def plot_state_error(ax, t_s, error_si, sigma_si, name: str) -> list:
@@ -234,7 +240,7 @@ def plot_nees(ax, t_s, nees_values, probability: float = BAND_PROBABILITY) -> li
     ----------
     ax : matplotlib.axes.Axes
     t_s, nees_values : numpy.ndarray, shape (n,)
-        Times (s) and ``e^T P^-1 e`` of the 8-state error.
+        Times (s) and ``e^T P^-1 e`` of the 8-state error (NaN where undefined).
     probability : float
         Two-sided probability of the band.
 
@@ -244,9 +250,11 @@ def plot_nees(ax, t_s, nees_values, probability: float = BAND_PROBABILITY) -> li
         Notes (none for this figure).
     """
     lower, upper = chi2_band(N_STATES, probability)
-    inside = float(np.mean((nees_values >= lower) & (nees_values <= upper)))
+    defined = nees_values[~np.isnan(nees_values)]  # NaN: P singular (compare_with_truth notes it)
+    inside = float(np.mean((defined >= lower) & (defined <= upper))) if defined.size else math.nan
+    mean = float(np.mean(defined)) if defined.size else math.nan
     ax.plot(t_s, nees_values, "-", lw=0.8, color=STATE_COLOR,
-            label=f"NEES (mean {np.mean(nees_values):.2f}; {inside:.1%} inside the band)")
+            label=f"NEES (mean {mean:.2f}; {inside:.1%} of the defined rows inside the band)")
     ax.axhline(upper, color="black", lw=0.8, label=f"{probability:.0%} chi-square band, {N_STATES} dof "
                f"({lower:.2f} to {upper:.2f})")
     ax.axhline(lower, color="black", lw=0.8)

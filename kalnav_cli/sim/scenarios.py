@@ -1,5 +1,5 @@
-"""The built-in scenarios (``urban``, ``hilly``, ``clean``, ``bench``, ``calibration``) and the
-sample vehicle's sensors.
+"""The built-in scenarios (``urban``, ``hilly``, ``clean``, ``bench``, ``calibration``,
+``poor_heading``) and the sample vehicle's sensors.
 
 :data:`CALIBRATION` is the calibration test drive: full circles both ways, stops, and the known
 errors of the calibration issue.
@@ -251,4 +251,19 @@ CALIBRATION = Scenario(
 )
 
 #: Built-in scenarios by name.
-SCENARIOS = {scenario.name: scenario for scenario in (URBAN, HILLY, CLEAN, BENCH, CALIBRATION)}
+#: The report's finding on covariance coupling (seed 17; README: Linearised and extended mode):
+#: a right turn onto a heading of about -60 deg, then 50 s straight at 10 m/s; encoder, gyro
+#: and a poor compass (20 deg sigma), no GPS. Replayed with ``sensors.compass.sigma_deg=20`` and
+#: ``filter.init=relative``, the position ellipse grows across the track with
+#: ``filter.covariance_transition = "jacobian"`` and along it with ``"seed-6.3.3"``.
+POOR_HEADING = Scenario(
+    name="poor_heading",
+    duration_s=60.0,
+    legs=(stop(2.0), turn(-60.0, 60.0, 8.0), straight(600.0, 10.0)),
+    sensors=(SAMPLE_SENSORS["encoder"], SAMPLE_SENSORS["gyro"],
+             replace(SAMPLE_SENSORS["compass"], sigma_si=(20.0 * _DEG,))),
+    vehicle=SAMPLE_VEHICLE,
+    grid_rate_hz=200.0,
+)
+
+SCENARIOS = {scenario.name: scenario for scenario in (URBAN, HILLY, CLEAN, BENCH, CALIBRATION, POOR_HEADING)}

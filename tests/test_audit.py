@@ -182,6 +182,11 @@ def test_steering_scale_error_is_a_warning_with_k(tmp_path):
     scaled = only(result, "yaw_rate", "steering")
     assert scaled["value"] == pytest.approx(1.1, abs=0.01)
     assert "k = 1.10" in scaled["message"] and "the scales differ by +10" in scaled["message"]
+    # the audit looks at the readings as the replay does: a calibrated scale error is corrected
+    calibrated = audit_of(faults.scale(clean_log(), "steering", "steer", 1.1), tmp_path,
+                          overrides=["sensors.steering.scale_error=0.1"])
+    assert not_info(calibrated) == []
+    assert only(calibrated, "yaw_rate", "steering")["value"] == pytest.approx(1.0, abs=0.01)
 
 
 @pytest.mark.parametrize("override,k", [("sensors.steering.steering_ratio=2.0", 0.5), ("vehicle.wheelbase_m=3.0", 0.9)])

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kalnav_cli.errors import ModelError
 from kalnav_cli.io.logs import LogData, read_logs
 from kalnav_cli.models.dispatch import MODEL_MODULES, sensor_parameters
 from kalnav_cli.models.registry import SENSOR_TYPES
@@ -36,8 +37,8 @@ class Stream:
     t : numpy.ndarray, shape (k,)
         Strictly increasing reading times, s.
     z : numpy.ndarray, shape (k, dim)
-        Readings converted by the sensor's model (slant, heading convention, steering ratio),
-        SI units and radians; NaN = absent.
+        Readings converted by the sensor's model (slant, heading convention, steering ratio)
+        and corrected by its calibration keys, SI units and radians; NaN = absent.
     rows : int
         Rows of the sensor in the logs, duplicates included.
     absent : numpy.ndarray of int, shape (dim,)
@@ -151,7 +152,12 @@ def _stream(log: LogData, index: int, sensor, wheelbase_m: float) -> Stream:
     repeated = np.zeros(t.size, bool)
     repeated[1:] = t[1:] == t[:-1]
     params = sensor_parameters(sensor.type, sensor.params, wheelbase_m)
-    z = MODEL_MODULES[sensor.type].convert(log.values[kept[~repeated]], params)
+    # converted, then corrected by the config's calibration keys, as the replay sees them
+    model = MODEL_MODULES[sensor.type]
+    try:
+        z = model.correct(model.convert(log.values[kept[~repeated]], params), params)
+    except ModelError as err:
+        raise ModelError(f"sensors.{sensor.name}: {err}") from None
     return Stream(
         name=sensor.name,
         type=sensor.type,

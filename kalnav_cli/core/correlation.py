@@ -30,7 +30,6 @@ without a closed form.
 import math
 
 import numpy as np
-from scipy.linalg import expm
 
 from kalnav_cli.core.jit import jit
 
@@ -127,6 +126,8 @@ def van_loan(F, G, Qc, dt: float) -> tuple:
         M = [[-F, G Qc G^T], [0, F^T]] dt;  E = expm(M)
         Phi = E[n:, n:]^T;  Qd = Phi E[:n, n:]  (symmetrised)
     """
+    from scipy.linalg import expm  # here: the replay loop imports this module, and scipy.linalg costs 0.26 s
+
     n = F.shape[0]
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = -F

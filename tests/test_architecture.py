@@ -37,7 +37,7 @@ RULES = {
     },
     "truth.py": {"numpy", "kalnav_cli.core"},
     "alterations.py": {"numpy", "kalnav_cli.errors"},
-    "calibration": {"numpy", "kalnav_cli.calibration", "kalnav_cli.core", "kalnav_cli.models.registry", "kalnav_cli.errors"},
+    "calibration": {"numpy", "scipy", "kalnav_cli.calibration", "kalnav_cli.core", "kalnav_cli.models.registry", "kalnav_cli.errors"},
     "calibrate.py": {
         "numpy", "kalnav_cli.calibration", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io",
         "kalnav_cli.models", "kalnav_cli.pipeline", "kalnav_cli.plots",

@@ -274,3 +274,72 @@ def test_default_sensor_specs_add_no_curve():
     assert all(spec.cubic_error == 0.0 and spec.deviation_si == () for spec in SAMPLE_SENSORS.values())
     with pytest.raises(Exception, match=r"sensors.gyro.deviation_si: only for a sensor with a yaw field"):
         replace(CALIBRATION, sensors=(SensorSpec("gyro", 20.0, (0.01,), deviation_si=(0.1, 0.0)),))
+
+
+# --- without a gyro: the odometry fit --------------------------------------------------------------
+
+
+#: The readings the gyro-free fit must do without: every yaw-rate and heading sensor, and the Doppler.
+NO_GYRO = ("gyro", "compass", "ahrs", "doppler")
+
+
+def without(log: dict, sensors) -> dict:
+    keep = ~np.isin(log["sensor"], list(sensors))
+    return {k: v[keep] for k, v in log.items()}
+
+
+@functools.cache
+def gyro_free() -> Calibration:
+    return calibrate(without(calibration_run().log, NO_GYRO))
+
+
+@pytest.mark.parametrize("key", [("encoder", "scale_error"), ("steering", "bias")], ids=lambda k: ".".join(k))
+def test_without_a_gyro_the_odometry_fit_recovers_encoder_scale_and_steering_bias(key):
+    estimate = gyro_free().get(*key)
+    assert estimate.method.startswith("bicycle model (no gyro) dead-reckoned from encoder and steering vs gps "
+                                      "positions in windows of 40 s, each window's start pose free")
+    assert estimate.note is None
+    assert abs(estimate.value - TRUTH[key]) <= TOLERANCE[key]
+    assert 0.0 < estimate.sigma and abs(estimate.value - TRUTH[key]) <= 3.0 * estimate.sigma, (
+        estimate.value, estimate.sigma, TRUTH[key])
+
+
+def test_without_a_gyro_the_steering_scale_and_cubic_are_fitted_and_no_time_offset():
+    cal = gyro_free()
+    for name in ("scale_error", "cubic"):
+        estimate = cal.get("steering", name)
+        assert abs(estimate.value - TRUTH[("steering", name)]) <= 3.0 * estimate.sigma, name
+    assert cal.get("steering", "bias").data["left"] >= 20 and cal.get("steering", "bias").data["right"] >= 20
+    assert cal.get("encoder", "scale_error").data["windows"] >= 8
+    note = "not fitted by the gyro-free odometry fit: steering time offset not determined"
+    assert cal.warnings == (f"steering.time_offset_s: {note}",)
+
+
+def test_a_wheel_off_the_centreline_is_modelled_by_its_lateral_offset():
+    """The encoder moved to a rear-left wheel 0.76 m from the centreline reads V + wz l, l = -0.76 m."""
+    run = calibration_run()
+    log = without(run.log, NO_GYRO)
+    encoder = log["sensor"] == "encoder"
+    wz = np.interp(log["t"][encoder], run.truth["t"], run.truth["wz"])
+    log["v"] = log["v"].copy()
+    # z = (1 + k) (V + wz l)
+    log["v"][encoder] += (1.0 + TRUTH[("encoder", "scale_error")]) * wz * -0.76
+    sensors = SENSORS | {"encoder": SensorInfo("encoder", lateral_offset_m=-0.76)}
+    modelled = calibrate_readings(readings_of(log), sensors, WHEELBASE_M)
+    for key in (("encoder", "scale_error"), ("steering", "bias")):
+        estimate = modelled.get(*key)
+        assert abs(estimate.value - TRUTH[key]) <= min(TOLERANCE[key], 3.0 * estimate.sigma)
+        # the same as with the encoder on the centreline, but for the steering noise in wz
+        assert abs(estimate.value - gyro_free().get(*key).value) <= 0.3 * estimate.sigma
+    assert "encoder at -0.76 m on body x" in modelled.get("encoder", "scale_error").method
+    # ignored, the offset's heading-rate error V l tan(alpha)^2 / L^2 (one sign in both turns)
+    # moves the steering bias by more than 3 sigma
+    ignored = calibrate_readings(readings_of(log), SENSORS, WHEELBASE_M).get("steering", "bias")
+    assert abs(ignored.value - modelled.get("steering", "bias").value) > 3.0 * modelled.get("steering", "bias").sigma
+
+
+def test_without_a_gyro_or_fixes_the_odometry_is_not_calibrated():
+    cal = calibrate(without(calibration_run().log, NO_GYRO + ("gps", "survey")))
+    assert cal.get("encoder", "scale_error").note == "no GPS or survey points: encoder scale not determined"
+    bias = cal.get("steering", "bias")
+    assert (bias.value, bias.note) == (None, "no gyro, and no GPS or survey points: steering not calibrated")

@@ -10,9 +10,11 @@ sensor             reference                                              falls 
 =================  =====================================================  ========================
 gyro bias          zero rate at rest (rest from the first speed sensor)   reference speed for rest
 encoder scale      GPS (else >= 3 survey) positions vs the track dead-   reference yaw for the
-                   reckoned from the encoder and the gyro heading         heading
+                   reckoned from the encoder and the gyro heading;        heading
+                   without a gyro, with the steering (odometry fit)
 doppler scale      encoder speed (times the encoder's scale)              GPS/survey as an encoder
-steering           atan(L wz / v): gyro wz, scale-corrected speed         reference wz and v
+steering           atan(L wz / v): gyro wz, scale-corrected speed;        reference wz and v
+                   without a gyro, the odometry fit
 compass, AHRS yaw  gyro heading turned to absolute yaw by the GPS         reference yaw
                    alignment
 AHRS pitch, roll   the reference attitude at rest                         none: not determined
@@ -20,7 +22,15 @@ time offsets       the fits above over time shifts (encoder and gyro      -
                    are the reference clocks)
 =================  =====================================================  ========================
 
-numpy only; no files.
+Without a gyro, the first speed sensor's scale error and the first steering sensor's bias,
+scale and cubic come from the gyro-free odometry fit
+(:func:`~kalnav_cli.calibration.odometry.odometry_fit`: the bicycle model dead-reckoned against
+the GPS fixes, jointly); its estimates' ``method`` says so. With a gyro the fits above are used.
+A speed sensor mounted off the centreline (``SensorInfo.lateral_offset_m``) reads ``V + wz l``:
+the fits take it to the reference point with the gyro's (or the reference's) yaw rate, the
+odometry fit with the bicycle model's.
+
+numpy and scipy only; no files.
 """
 
 from dataclasses import dataclass
@@ -43,6 +53,7 @@ from kalnav_cli.calibration.observability import (
     MIN_SURVEY_POINTS,
     MIN_WINDOW_FIXES,
 )
+from kalnav_cli.calibration.odometry import OdometryInputs, odometry_fit
 from kalnav_cli.calibration.rest import no_attitude_reference, rest_bias
 from kalnav_cli.calibration.speed import scale_from_fixes, scale_vs_speed
 from kalnav_cli.calibration.steering import PARAMETERS as STEERING_PARAMETERS
@@ -66,10 +77,14 @@ class SensorInfo:
         Sensor type name (:data:`~kalnav_cli.models.registry.SENSOR_TYPES`).
     lever_arm_body_m : tuple of 3 float
         Position of a GPS antenna or survey mark in the body frame (m; x right, y forward, z up).
+    lateral_offset_m : float
+        Position of a speed sensor on body x (m, right positive; a rear-left wheel encoder is
+        negative): under the principal motion assumption it reads ``V + wz * lateral_offset_m``.
     """
 
     type: str
     lever_arm_body_m: tuple = (0.0, 0.0, 0.0)
+    lateral_offset_m: float = 0.0
 
 
 def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, reference=None) -> Calibration:
@@ -102,8 +117,8 @@ def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, refere
     ModelError
         An unknown sensor type.
     """
-    signals = _Signals(_checked(readings, sensors), sensors, reference)
-    return Calibration(tuple(estimate for name in sensors for estimate in signals.fit(name, wheelbase_m)))
+    signals = _Signals(_checked(readings, sensors), sensors, reference, wheelbase_m)
+    return Calibration(tuple(estimate for name in sensors for estimate in signals.fit(name)))
 
 
 def _checked(readings: dict, sensors: dict) -> dict:
@@ -122,8 +137,8 @@ def _checked(readings: dict, sensors: dict) -> dict:
 class _Signals:
     """The shared signals of a log (rest periods, heading, dead reckoning) and the fits."""
 
-    def __init__(self, readings: dict, sensors: dict, reference):
-        self.readings, self.sensors = readings, sensors
+    def __init__(self, readings: dict, sensors: dict, reference, wheelbase_m: float):
+        self.readings, self.sensors, self.wheelbase_m = readings, sensors, wheelbase_m
         self.reference = _reference_series(reference)
         self.first = {}
         for name, info in sensors.items():
@@ -135,6 +150,7 @@ class _Signals:
         self.rest_source = self.speed_name or "the reference speed"
         self.scales = {}
         self._heading()
+        self.odometry = self._odometry()
         self._align()
 
     def series(self, name: str, field: str) -> Series:
@@ -159,6 +175,39 @@ class _Signals:
         ahrs = self.first.get("ahrs")
         self.pitch = self.series(ahrs, "pitch") if ahrs else self.reference.get("pitch")
 
+    def _speed(self, name: str) -> Series:
+        """The speed of the reference point from speed sensor ``name``: ``v = z - wz l`` at its
+        lateral offset ``l``, with the yaw rate (readings without a yaw rate left out)."""
+        speed, offset = self.series(name, "v"), self.sensors[name].lateral_offset_m
+        if not offset or self.yaw_rate is None:
+            return speed
+        wz, valid = self.yaw_rate.at(speed.t)
+        # z = V + wz l
+        return Series(speed.t[valid], speed.values[valid] - wz[valid] * offset)
+
+    def _odometry(self) -> dict:
+        """Without a gyro: the odometry fit's estimates of the first speed and steering sensors
+        by ``(sensor, name)``, or {} (a gyro, or no speed or steering readings)."""
+        steering = self.first.get("steering")
+        if "gyro" in self.first or steering is None or self.speed_name is None:
+            return {}
+        self.fixes_name, reason = self._fixes()
+        fixes_text = self.fixes_name or "GPS or survey"
+        if reason:
+            method = f"bicycle model (no gyro) from {self.speed_name} and {steering} vs {fixes_text} positions"
+            # the reason's first part names what is missing: "no GPS or survey points: ..."
+            note = f"no gyro, and {reason.split(':')[0]}: {steering} not calibrated"
+            estimates = [undetermined(self.speed_name, "scale_error", "1", method, reason.format(self.speed_name))] + [
+                undetermined(steering, p, unit, method, note) for p, unit in (*STEERING_PARAMETERS, (TIME_OFFSET, "s"))]
+        else:
+            x, y = self.series(self.fixes_name, "x"), self.series(self.fixes_name, "y")
+            inputs = OdometryInputs(self.series(self.speed_name, "v"), self.series(steering, "steer"), x.t,
+                                    np.column_stack((x.values, y.values)),
+                                    self.sensors[self.fixes_name].lever_arm_body_m[:2],
+                                    self.sensors[self.speed_name].lateral_offset_m, self.wheelbase_m)
+            estimates = odometry_fit(self.speed_name, steering, inputs, fixes_text)
+        return {(e.sensor, e.name): e for e in estimates}
+
     def _fixes(self) -> tuple:
         """``(name, reason)``: the position fixes to align to, or why there are none usable."""
         gps, survey = self.first.get("gps"), self.first.get("survey")
@@ -167,24 +216,24 @@ class _Signals:
         n_survey = len(self.series(survey, "x").t) if gps is None else 0
         if gps is None and n_survey < MIN_SURVEY_POINTS:
             return survey, f"no GPS and {n_survey} survey points (need {MIN_SURVEY_POINTS}): {{}} scale not determined"
-        if self.heading is None:
-            return gps or survey, "no heading (gyro or reference yaw) to dead-reckon with: {} scale not determined"
         return gps or survey, None
 
     def _align(self):
         """Dead reckoning of every absolute speed sensor (encoders; Doppler without an encoder)
         aligned to the GPS fixes in windows, or to the survey points in one window."""
         self.fixes_name, reason = self._fixes()
+        if reason is None and self.heading is None:
+            reason = "no heading (gyro or reference yaw) to dead-reckon with: {} scale not determined"
         self.alignments, self.missing = {}, {}
         window, min_fixes = (ALIGN_WINDOW_S, MIN_WINDOW_FIXES) if "gps" in self.first else (np.inf, MIN_SURVEY_POINTS)
         for name, info in self.sensors.items():
             absolute = info.type == "encoder" or (info.type == "doppler" and "encoder" not in self.first)
-            if not absolute or not len(self.readings.get(name, ((),))[0]):
+            if not absolute or not len(self.readings.get(name, ((),))[0]) or (self.odometry and name == self.speed_name):
                 continue
             if reason:
                 self.missing[name] = reason.format(name)
                 continue
-            dr = dead_reckon(self.series(name, "v"), self.heading, self.pitch)
+            dr = dead_reckon(self._speed(name), self.heading, self.pitch)
             x, y = self.series(self.fixes_name, "x"), self.series(self.fixes_name, "y")
             lever_arm = self.sensors[self.fixes_name].lever_arm_body_m[:2]
             self.alignments[name] = (dr, align(x.t, np.column_stack((x.values, y.values)), dr, lever_arm,
@@ -192,26 +241,28 @@ class _Signals:
 
     def scale(self, name: str) -> Estimate:
         """The scale error of an absolute speed sensor (computed once)."""
+        if self.odometry and name == self.speed_name:
+            return self.odometry[(name, "scale_error")]
         if name not in self.scales:
             alignment = self.alignments.get(name, (None, None))[1]
             self.scales[name] = scale_from_fixes(name, alignment, self.fixes_name or "GPS or survey",
                                                  self.heading_text, self.missing.get(name))
         return self.scales[name]
 
-    def fit(self, name: str, wheelbase_m: float) -> list:
+    def fit(self, name: str) -> list:
         """The estimates of sensor ``name`` (none for a sensor without readings or a survey)."""
         kind = self.sensors[name].type
         if not len(self.readings.get(name, ((),))[0]):
             return []
         if kind == "gyro":
             return [rest_bias(name, "bias", self.series(name, "wz"), self.rest, self.rest_source, None, "gyro bias")]
-        if name in self.alignments or name in self.missing:
+        if name in self.alignments or name in self.missing or (self.odometry and name == self.speed_name):
             return [self.scale(name)]
         if kind == "doppler":
             encoder = self.first["encoder"]
             return scale_vs_speed(name, self.series(name, "v"), self.series(encoder, "v"), encoder, self.scale(encoder))
         if kind == "steering":
-            return self._steering(name, wheelbase_m)
+            return self._steering(name)
         if kind == "compass":
             return self._yaw(name, "")
         if kind == "ahrs":
@@ -225,18 +276,20 @@ class _Signals:
         """``(Series, text)``: the first speed sensor over ``1 + k`` when k is known, or the reference."""
         if self.speed_name is None:
             return self.reference.get("v"), "the reference speed"
-        speed, scale = self.series(self.speed_name, "v"), self.scale(self.speed_name)
+        speed, scale = self._speed(self.speed_name), self.scale(self.speed_name)
         if scale.determined:
             return Series(speed.t, speed.values / (1.0 + scale.value)), f"{self.speed_name} (scale corrected)"
         return speed, f"{self.speed_name} (scale not corrected)"
 
-    def _steering(self, name: str, wheelbase_m: float) -> list:
+    def _steering(self, name: str) -> list:
+        if (name, "bias") in self.odometry:
+            return [self.odometry[(name, p)] for p, _ in (*STEERING_PARAMETERS, (TIME_OFFSET, "s"))]
         speed, speed_text = self._true_speed()
         if self.yaw_rate is None or speed is None:
             note = "no yaw rate (gyro or reference) or no speed: steering not calibrated"
             return [undetermined(name, p, unit, "steering angle vs atan(L wz / v)", note)
                     for p, unit in (*STEERING_PARAMETERS, (TIME_OFFSET, "s"))]
-        return steering_fit(name, self.series(name, "steer"), self.yaw_rate, speed, wheelbase_m,
+        return steering_fit(name, self.series(name, "steer"), self.yaw_rate, speed, self.wheelbase_m,
                             f"{self.yaw_rate_text} and {speed_text}")
 
     def _heading_reference(self) -> "tuple | None":

@@ -36,6 +36,17 @@ MIN_SCALE_DISTANCE_M = 500.0
 #: Survey points needed for a scale without GPS (two fit exactly and leave no misfit to judge).
 MIN_SURVEY_POINTS = 3
 
+# --- odometry without a gyro (speed scale and steering from the bicycle model) ---------------
+#: Length of the windows in which the bicycle model is dead-reckoned against position fixes (s):
+#: the heading comes from the steering, whose noise walks it faster than a gyro's.
+ODOMETRY_WINDOW_S = 40.0
+#: A window is used only when the vehicle travels at least this far in it (m).
+ODOMETRY_MIN_WINDOW_DISTANCE_M = 50.0
+#: The nonlinear fit starts from the best steering bias in +-this range (deg) ...
+ODOMETRY_BIAS_SCAN_DEG = 5.0
+#: ... scanned in steps of this (deg): a wrong bias turns the track by v b / L.
+ODOMETRY_BIAS_SCAN_STEP_DEG = 0.1
+
 # --- steering ---------------------------------------------------------------------------------
 #: Readings below this speed are not used (m/s): atan(L wz / v) amplifies the gyro noise by L / v.
 STEERING_MIN_SPEED_MPS = 3.0

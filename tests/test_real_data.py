@@ -1,0 +1,103 @@
+"""Recorded logs (issues 5 and 6), when ``../shared/datasets`` is present: Victoria Park calibrated
+without a gyro (encoder scale and steering bias against GPS), and its dead reckoning before and
+after the calibration."""
+
+import functools
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from kalnav_cli.alterations import parse_alterations
+from kalnav_cli.cli.main import cli
+from kalnav_cli.config import load_config
+from kalnav_cli.io import read_table
+from kalnav_cli.pipeline import replay
+
+ROOT = Path(__file__).resolve().parents[1]
+DATASETS = ROOT.parent / "shared" / "datasets"
+VICTORIA_PARK = DATASETS / "victoria_park"
+VP_CONFIG = ROOT / "configs" / "examples" / "victoria_park.toml"
+
+#: Dead reckoning is scored over the start of the log (s): from a guessed initial heading (README:
+#: about 35 deg from east) the steering-only heading is lost within about 300 s either way, and
+#: the tracks then wander inside the 300 m park (about 200 m RMS over the whole run, calibrated or
+#: not), which measures no calibration.
+DR_SCORED_UNTIL_S = 250.0
+
+pytestmark = pytest.mark.skipif(not VICTORIA_PARK.is_dir(),
+                                reason=f"{VICTORIA_PARK} absent: the recorded logs are not on this machine")
+
+
+def vp_logs() -> list:
+    return [str(VICTORIA_PARK / "dr.csv"), str(VICTORIA_PARK / "gps.csv")]
+
+
+@functools.cache
+def calibrated(folder: str) -> dict:
+    """``kalnav calibrate`` of Victoria Park with the example config, written into ``folder``."""
+    out = Path(folder) / "vp-calibrated.toml"
+    result = CliRunner().invoke(cli, ["calibrate", *vp_logs(), "--config", str(VP_CONFIG), "--out", str(out)],
+                                prog_name="kalnav", catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return {"out": out, "stdout": result.stdout, "stderr": result.stderr, "text": out.read_text(),
+            "document": tomllib.loads(out.read_text())}
+
+
+@pytest.fixture(scope="module")
+def vp(tmp_path_factory):
+    return calibrated(str(tmp_path_factory.mktemp("vp")))
+
+
+def dr_error(config) -> dict:
+    """Dead reckoning (GPS withheld) against the GPS fixes up to DR_SCORED_UNTIL_S: RMS and final
+    horizontal error (m) and as % of the distance travelled by then."""
+    run = replay(vp_logs(), load_config(config), alterations=parse_alterations(drop=["gps"]))
+    states = run.tables["states"]
+    gps = read_table(VICTORIA_PARK / "gps.csv")
+    t = np.asarray(gps["time_s"], float)
+    scored = t <= DR_SCORED_UNTIL_S
+    error = np.hypot(np.interp(t, states["t"], states["x"]) - np.asarray(gps["x_east_m"]),
+                     np.interp(t, states["t"], states["y"]) - np.asarray(gps["y_north_m"]))[scored]
+    # distance = integral of |v| dt
+    distance = np.concatenate(([0.0], np.cumsum(np.abs(states["v"][1:]) * np.diff(states["t"]))))
+    travelled = float(np.interp(t[scored][-1], states["t"], distance))
+    rms = float(np.sqrt(np.mean(error**2)))
+    return {"rms_m": rms, "final_m": float(error[-1]), "rms_percent": 100.0 * rms / travelled,
+            "final_percent": 100.0 * float(error[-1]) / travelled, "distance_m": travelled}
+
+
+def test_the_example_config_loads_with_its_mappings_and_geometry():
+    config = load_config(VP_CONFIG)
+    assert config.vehicle.wheelbase_m == 2.83
+    assert sorted(config.sensors) == ["encoder", "gps", "steering"]
+    assert config.inputs["gps"].columns == {"gps.x": "x_east_m", "gps.y": "y_north_m"}  # horizontal only
+    assert config.inputs["dr"].time_scale == 0.001
+
+
+def test_victoria_park_calibrates_encoder_scale_and_steering_bias_without_a_gyro(vp):
+    encoder, steering = vp["document"]["sensors"]["encoder"], vp["document"]["sensors"]["steering"]
+    print(f"encoder scale_error {encoder['scale_error']:+.5f}, steering bias {steering['bias_deg']:+.4f} deg, "
+          f"scale_error {steering['scale_error']:+.4f}, cubic {steering['cubic_per_rad2']:+.3f} /rad^2")
+    # each value written with its sigma and the gyro-free method in the comment above it
+    comments = " ".join(line[2:] for line in vp["text"].splitlines() if line.startswith("# "))
+    assert comments.count("(1 sigma): bicycle model (no gyro) dead-reckoned from encoder and steering vs gps "
+                          "positions in windows of 40 s") == 4  # encoder scale; steering bias, scale, cubic
+    assert "kalnav calibrate: 4 of 5 parameters determined" in vp["stdout"]
+    assert "steering.time_offset_s: not fitted by the gyro-free odometry fit" in vp["stderr"]
+    # plausible for a car: a small scale error, a steering bias under a degree
+    assert abs(encoder["scale_error"]) < 0.02 and 0.1 < abs(steering["bias_deg"]) < 1.0
+    sigma = float(comments.split("bias = ")[1].split("+-")[1].split()[0])  # deg
+    assert 0.0 < sigma < 0.2 and abs(steering["bias_deg"]) > 3.0 * sigma
+
+
+def test_calibrated_dead_reckoning_drifts_less(vp):
+    before, after = dr_error(VP_CONFIG), dr_error(vp["out"])
+    print(f"dead reckoning to {DR_SCORED_UNTIL_S:g} s ({before['distance_m']:.0f} m): RMS {before['rms_m']:.1f} m "
+          f"({before['rms_percent']:.2f} %) uncalibrated, {after['rms_m']:.1f} m ({after['rms_percent']:.2f} %) "
+          f"calibrated; final {before['final_m']:.1f} m -> {after['final_m']:.1f} m")
+    assert after["rms_percent"] < 0.8 * before["rms_percent"]
+    assert math.isfinite(before["rms_m"]) and before["distance_m"] > 300.0

@@ -6,7 +6,10 @@ import sys
 
 import numpy as np
 
+from kalnav_cli.core.rotation import euler_axes_nav, rotation_nav_body
 from kalnav_cli.io.writers import read_table, write_table
+from kalnav_cli.models import gps
+from kalnav_cli.models.dispatch import sensor_parameters
 from kalnav_cli.pipeline import replay, write_outputs
 from kalnav_cli.sim import simulate
 
@@ -51,3 +54,23 @@ def test_cache_is_keyed_by_the_compiled_sources_and_outside_the_package(tmp_path
     assert package not in cache.parents
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "mine"))
     assert jit._cache_dir() == str(tmp_path / "mine")
+
+
+def test_the_allocation_free_fix_model_equals_its_matrix_form():
+    """The loop is compiled without reference counting (core.jit.jit_loop), so the position-fix
+    model works on tuples; it must equal ``r + R_b2n a`` and ``u x (R_b2n a)`` in matrix form."""
+    rng = np.random.default_rng(7)
+    params = sensor_parameters("gps", {"sigma_m": (1, 1, 1), "lever_arm_body_m": (0.4, 1.0, 1.5)}, 2.7)
+    lever_arm_body_m = np.array([0.4, 1.0, 1.5])
+    for _ in range(20):
+        x = rng.uniform(-1.0, 1.0, 8) * [50, 50, 5, 10, 1.2, 1.2, 3.1, 0.5]
+        lever_nav = rotation_nav_body(x[4], x[5], x[6]) @ lever_arm_body_m
+        axes = euler_axes_nav(x[4], x[6])
+        for c in range(3):
+            H = np.full(8, np.nan)
+            gps.jacobian(x, params, c, H)
+            want = np.zeros(8)
+            want[c] = 1.0
+            want[4:7] = [np.cross(u, lever_nav)[c] for u in axes]
+            np.testing.assert_allclose(gps.predict(x, params, c), x[c] + lever_nav[c], rtol=1e-14, atol=1e-12)
+            np.testing.assert_allclose(H, want, rtol=1e-14, atol=1e-14)

@@ -9,8 +9,8 @@ from kalnav_cli.core.ekf import predict, predict_work, scalar_update
 from kalnav_cli.core.state import N_STATES, V, WZ
 from kalnav_cli.models.dispatch import MAX_PARAMS, sensor_parameters
 from kalnav_cli.models.registry import SENSOR_TYPES
-from kalnav_cli.replay import records
-from kalnav_cli.replay.engine import ledger_rows, run_filter
+from kalnav_cli.replay import engine, records
+from kalnav_cli.replay.engine import LEDGER_COLUMNS, ledger_rows, run_filter
 from kalnav_cli.replay.events import event_order, sensor_ranks
 
 GPS = SENSOR_TYPES["gps"]
@@ -117,6 +117,24 @@ def test_absent_components_get_no_row_and_empty_readings_are_missing():
     assert list(out["ledger_component"]) == [0, 0, 1, 2]
     assert list(out["ledger_reason"]) == [records.ACCEPTED] + [records.MISSING] * 3
     assert out["ledger_dof"][0] == 1
+
+
+def test_rows_of_unused_components_are_blank_in_reused_chunk_buffers(monkeypatch):
+    """The ledger buffers are reused from chunk to chunk and not filled beforehand: the loop
+    writes every column of a row it does not use (the values of LEDGER_COLUMNS)."""
+    monkeypatch.setattr(engine, "CHUNK_EVENTS", 2)
+    specs = [
+        ("steering", {"sigma_deg": 0.5, "steering_ratio": 1.0, "min_speed_mps": 0.3}, None),
+        ("encoder", {"sigma_min_mps": 0.02, "scale_factor": 0.01}, None),
+    ]
+    out = run([(0.0, 1, [0.05], [0.02]), (0.1, 1, [0.05], [0.02]), (0.2, 0, [0.1], [0.01]),
+               (0.3, 1, [np.nan], [0.02])], specs)
+    assert list(out["ledger_reason"]) == [records.ACCEPTED] * 2 + [records.LOW_SPEED, records.MISSING]
+    assert out["ledger_accepted"][:2].all() and np.isfinite(out["ledger_nis"][:2]).all()
+    for name, blank in LEDGER_COLUMNS.items():
+        if name not in ("ledger_event", "ledger_component", "ledger_reason"):
+            np.testing.assert_array_equal(out[name][2:], [blank, blank], err_msg=name)
+    assert list(out["ledger_event"]) == [0, 1, 2, 3]
 
 
 def test_steering_discarded_at_low_speed_and_not_finite_reading_recorded():

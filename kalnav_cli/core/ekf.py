@@ -26,12 +26,14 @@ def predict_work():
 
 
 @jit
-def _phi_times(F, M, dt):
+def _phi_times(F, M, dt, lower_only):
     """``M <- (I + F dt) M`` in place, over the possible non-zeros of F only (SPEC 3.3).
 
     Column by column: the five rows F reads (v, pitch, roll, yaw, wz) are taken before any row
     is written; rows v and wz of F are zero, so those rows of M are unchanged. ``M`` may be a
-    transposed view, which makes the same pass ``M <- M (I + F dt)^T``.
+    transposed view, which makes the same pass ``M <- M (I + F dt)^T``. With ``lower_only``
+    only the entries on and below M's diagonal are formed (the others keep their values): on
+    the transposed view, the upper triangle.
     """
     # the 16 terms as locals: M may share memory with F as far as the compiler knows, so terms
     # read from F would be reloaded after every store into M
@@ -43,12 +45,18 @@ def _phi_times(F, M, dt):
     yaw_pitch, yaw_roll, yaw_wz = dt * F[YAW, PITCH], dt * F[YAW, ROLL], dt * F[YAW, WZ]
     for c in range(N_STATES):
         m_v, m_pitch, m_roll, m_yaw, m_wz = M[V, c], M[PITCH, c], M[ROLL, c], M[YAW, c], M[WZ, c]
-        M[X, c] += x_v * m_v + x_pitch * m_pitch + x_yaw * m_yaw
-        M[Y, c] += y_v * m_v + y_pitch * m_pitch + y_yaw * m_yaw
-        M[Z, c] += z_v * m_v + z_pitch * m_pitch
-        M[PITCH, c] += pitch_roll * m_roll + pitch_wz * m_wz
-        M[ROLL, c] += roll_pitch * m_pitch + roll_roll * m_roll + roll_wz * m_wz
-        M[YAW, c] += yaw_pitch * m_pitch + yaw_roll * m_roll + yaw_wz * m_wz
+        if not lower_only or c <= X:
+            M[X, c] += x_v * m_v + x_pitch * m_pitch + x_yaw * m_yaw
+        if not lower_only or c <= Y:
+            M[Y, c] += y_v * m_v + y_pitch * m_pitch + y_yaw * m_yaw
+        if not lower_only or c <= Z:
+            M[Z, c] += z_v * m_v + z_pitch * m_pitch
+        if not lower_only or c <= PITCH:
+            M[PITCH, c] += pitch_roll * m_roll + pitch_wz * m_wz
+        if not lower_only or c <= ROLL:
+            M[ROLL, c] += roll_pitch * m_pitch + roll_roll * m_roll + roll_wz * m_wz
+        if not lower_only or c <= YAW:
+            M[YAW, c] += yaw_pitch * m_pitch + yaw_roll * m_roll + yaw_wz * m_wz
 
 
 @jit
@@ -95,7 +103,7 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
     or its seed-6.3.3 form (:data:`TRANSITION_SEED`); ``Q = Gamma diag(q dt) Gamma^T``.
     ``Phi P Phi^T`` is formed as two in-place passes over the 16 possible non-zeros of F
     (:data:`~kalnav_cli.core.kinematics.F_NONZEROS`, :func:`_phi_times`): ``P <- Phi P``, then
-    ``P <- P Phi^T``; the two triangles are then averaged, so P stays exactly symmetric.
+    the upper triangle of ``P <- P Phi^T``, mirrored, so P stays exactly symmetric.
     Afterwards ``work`` holds that F (not ``F dt``), ``R_b2n`` and Omega at ``x_lin``.
 
     Parameters
@@ -119,14 +127,13 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
         drop_coupling_partials(F)
     fill_rotation_nav_body(trig, R)
     fill_euler_rate_matrix(trig, Om)
-    # P <- Phi P, then P <- (Phi P) Phi^T (the same pass on the transposed view)
-    _phi_times(F, P, dt)
-    _phi_times(F, P.T, dt)
+    # P <- Phi P, then the upper triangle of P <- (Phi P) Phi^T (the same pass on the
+    # transposed view), mirrored
+    _phi_times(F, P, dt, False)
+    _phi_times(F, P.T, dt, True)
     for i in range(N_STATES):
         for c in range(i + 1, N_STATES):
-            value = 0.5 * (P[i, c] + P[c, i])
-            P[i, c] = value
-            P[c, i] = value
+            P[c, i] = P[i, c]
     add_process_noise(P, R, Om, q_body, dt)
 
 
@@ -204,6 +211,16 @@ def apply_update(x, P, ph, innovation, S):
             value = P[i, c] - k_i * ph[c]
             P[i, c] = value
             P[c, i] = value
+
+
+@jit
+def copy_estimate(x, P, x_to, P_to):
+    """``x_to, P_to <- x, P`` element by element (a slice assignment would need numba's
+    reference counting, which the replay loop is compiled without: :func:`~kalnav_cli.core.jit.jit_loop`)."""
+    for i in range(N_STATES):
+        x_to[i] = x[i]
+        for j in range(N_STATES):
+            P_to[i, j] = P[i, j]
 
 
 @jit

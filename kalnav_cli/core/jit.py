@@ -70,3 +70,19 @@ def jit_cold(func):
     zero-velocity pseudo-measurement): compiled on its own and called, not inlined, so that it
     does not grow the loop's hot code. The other options are :func:`jit`'s."""
     return numba.njit(cache=True, nogil=True, error_model="numpy")(func)
+
+
+def jit_loop(func):
+    """:func:`jit` for the replay loop itself (the outermost compiled function), without numba's
+    reference counting (``_nrt=False``).
+
+    Inlined helpers bind their array arguments to new variables, and numba counts references
+    to each such variable (an atomic increment and decrement) wherever its pruning pass cannot
+    prove the pair redundant, which in a loop with branches is most places: measured on the
+    1-hour bench log, over half the loop's time went to those counts (loop 0.44 s -> 0.22 s
+    without them). Without reference counting nothing the loop compiles may allocate an array
+    (every scratch buffer is made by the caller; models work on scalars and tuples) or copy one
+    by slice assignment; numba rejects such code at compile time ("NRT required but not
+    enabled"). Functions the loop calls, cold ones too, are compiled under the same option.
+    """
+    return numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)(func)

@@ -36,18 +36,19 @@ def attitude_trig(pitch, roll, yaw):
 
 
 @jit
+def rotation_entries(trig):
+    """The nine entries of :func:`rotation_nav_body`, row by row, as a tuple, from
+    :func:`attitude_trig` (no array: the replay loop allocates nothing)."""
+    cth, sth, cph, sph, cps, sps = trig
+    return (cps * cph - sps * sth * sph, -sps * cth, cps * sph + sps * sth * cph,
+            sps * cph + cps * sth * sph, cps * cth, sps * sph - cps * sth * cph,
+            -cth * sph, sth, cth * cph)
+
+
+@jit
 def fill_rotation_nav_body(trig, R):
     """Write :func:`rotation_nav_body` into ``R``, shape (3, 3), from :func:`attitude_trig`."""
-    cth, sth, cph, sph, cps, sps = trig
-    R[0, 0] = cps * cph - sps * sth * sph
-    R[0, 1] = -sps * cth
-    R[0, 2] = cps * sph + sps * sth * cph
-    R[1, 0] = sps * cph + cps * sth * sph
-    R[1, 1] = cps * cth
-    R[1, 2] = sps * sph - cps * sth * cph
-    R[2, 0] = -cth * sph
-    R[2, 1] = sth
-    R[2, 2] = cth * cph
+    R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1], R[2, 2] = rotation_entries(trig)
 
 
 @jit
@@ -114,9 +115,12 @@ def euler_axes_nav(pitch: float, yaw: float):
     tuple of numpy.ndarray, each shape (3,)
         u_theta, u_phi, u_psi.
     """
-    cth, sth = math.cos(pitch), math.sin(pitch)
-    cps, sps = math.cos(yaw), math.sin(yaw)
-    u_theta = np.array([cps, sps, 0.0])
-    u_phi = np.array([-sps * cth, cps * cth, sth])
-    u_psi = np.array([0.0, 0.0, 1.0])
-    return u_theta, u_phi, u_psi
+    u_theta, u_phi, u_psi = euler_axes_entries(math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw))
+    return np.array(u_theta), np.array(u_phi), np.array(u_psi)
+
+
+@jit
+def euler_axes_entries(cth, sth, cps, sps):
+    """:func:`euler_axes_nav` as three 3-tuples, from the cosine and sine of pitch and yaw (no
+    array: the replay loop allocates nothing)."""
+    return (cps, sps, 0.0), (-sps * cth, cps * cth, sth), (0.0, 0.0, 1.0)

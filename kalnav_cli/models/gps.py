@@ -15,7 +15,7 @@ Calibration (``bias_m`` b, nav frame): the fix reads ``h(x) + b``; a reading is 
 import numpy as np
 
 from kalnav_cli.core.jit import jit
-from kalnav_cli.core.rotation import euler_axes_nav, rotation_nav_body
+from kalnav_cli.core.rotation import attitude_trig, euler_axes_entries, rotation_entries
 from kalnav_cli.core.state import PITCH, ROLL, X, YAW
 
 SIGMA_X, SIGMA_Y, SIGMA_Z, LEVER_X, LEVER_Y, LEVER_Z, BIAS_X, BIAS_Y, BIAS_Z = range(9)
@@ -44,26 +44,37 @@ def noise_sigma(z, params, component):
 
 
 @jit
-def _lever_arm_nav(x, params):
-    """``R_b2n a``: the lever arm in nav coordinates (m), shape (3,)."""
-    lever_arm_body_m = params[LEVER_X:LEVER_Z + 1]
-    return rotation_nav_body(x[PITCH], x[ROLL], x[YAW]) @ lever_arm_body_m
+def _lever_arm_nav(trig, params):
+    """``R_b2n a``: the lever arm in nav coordinates (m), a 3-tuple (the replay loop allocates
+    no arrays), from :func:`~kalnav_cli.core.rotation.attitude_trig`."""
+    r = rotation_entries(trig)
+    a_x, a_y, a_z = params[LEVER_X], params[LEVER_Y], params[LEVER_Z]
+    return (r[0] * a_x + r[1] * a_y + r[2] * a_z,
+            r[3] * a_x + r[4] * a_y + r[5] * a_z,
+            r[6] * a_x + r[7] * a_y + r[8] * a_z)
+
+
+@jit
+def _cross(u, w):
+    """``u x w`` of two 3-tuples, a 3-tuple."""
+    return (u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0])
 
 
 @jit
 def predict(x, params, component):
     """``h_i(x) = (r + R_b2n a)_i`` (m)."""
-    return x[X + component] + _lever_arm_nav(x, params)[component]
+    return x[X + component] + _lever_arm_nav(attitude_trig(x[PITCH], x[ROLL], x[YAW]), params)[component]
 
 
 @jit
 def jacobian(x, params, component, H):
     """Row ``component`` of ``H`` above; fills ``H``, shape (8,)."""
-    lever_nav = _lever_arm_nav(x, params)
-    u_theta, u_phi, u_psi = euler_axes_nav(x[PITCH], x[YAW])
+    trig = attitude_trig(x[PITCH], x[ROLL], x[YAW])
+    lever_nav = _lever_arm_nav(trig, params)
+    cth, sth, _, _, cps, sps = trig
+    u_theta, u_phi, u_psi = euler_axes_entries(cth, sth, cps, sps)
     H[:] = 0.0
     H[X + component] = 1.0
-    H[PITCH] = np.cross(u_theta, lever_nav)[component]
-    H[ROLL] = np.cross(u_phi, lever_nav)[component]
-    H[YAW] = np.cross(u_psi, lever_nav)[component]
-
+    H[PITCH] = _cross(u_theta, lever_nav)[component]
+    H[ROLL] = _cross(u_phi, lever_nav)[component]
+    H[YAW] = _cross(u_psi, lever_nav)[component]

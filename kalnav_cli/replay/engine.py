@@ -26,9 +26,9 @@ import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
 from kalnav_cli.core.ekf import (
-    apply_update, clamp_pitch, covariance_is_valid, predict_with, predict_work, project, scalar_update,
+    apply_update, clamp_pitch, copy_estimate, covariance_is_valid, predict_with, predict_work, project, scalar_update,
 )
-from kalnav_cli.core.jit import jit, jit_cold
+from kalnav_cli.core.jit import jit, jit_cold, jit_loop
 from kalnav_cli.core.kinematics import TRANSITION_JACOBIAN
 from kalnav_cli.core.linearised import linearised_prediction, linearised_work, predict_linearised, reference_at
 from kalnav_cli.core.state import N_STATES, PITCH
@@ -82,7 +82,7 @@ N_COVARIANCE = N_STATES * (N_STATES + 1) // 2
 def _count_clamp(x, limit_rad, t, carry, clock):
     """Clamp the pitch (:func:`~kalnav_cli.core.ekf.clamp_pitch`) and count the clamp, keeping
     the time and the pitch before it of the first. (Called only when the pitch is past the
-    limit: every call binds arrays, which costs the loop reference counting.)"""
+    limit.)"""
     pitch = x[PITCH]
     if clamp_pitch(x, limit_rad):
         if carry[_CLAMPS] == 0:
@@ -117,13 +117,12 @@ def predict_to(x, P, t, target, predict_step_s, q_body, work, hold, transition):
 
 
 @jit_cold
-def predict_to_reference(x, P, t, target, predict_step_s, q_body, work, hold, transition, ref_t, ref_x):
+def predict_to_reference(x, P, t, target, predict_step_s, q_body, work, hold, transition, ref_t, ref_x, lin):
     """:func:`predict_to` for the linearised filter: each sub-step about the reference track
-    ``ref_t``, ``ref_x`` (:func:`~kalnav_cli.core.linearised.predict_linearised`). Called, not
-    inlined (:func:`~kalnav_cli.core.jit.jit_cold`), like the other steps of the linearised
-    filter, so that the extended filter's loop stays as small."""
+    ``ref_t``, ``ref_x`` (:func:`~kalnav_cli.core.linearised.predict_linearised`, ``lin`` its
+    scratch space). Called, not inlined (:func:`~kalnav_cli.core.jit.jit_cold`), like the other
+    steps of the linearised filter, so that the extended filter's loop stays as small."""
     n_steps, dt = _sub_steps(t, target, predict_step_s, hold)
-    lin = linearised_work()
     for i in range(n_steps):
         predict_linearised(x, P, t + i * dt, dt, q_body, work, transition, ref_t, ref_x, lin)
     return max(t, target)
@@ -170,10 +169,25 @@ def _updated(x, bx, by, bz, t, tau_s, pitch_limit_rad, carry, clock):
 
 
 @jit
+def _unused_row(row, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted):
+    """The ledger columns of row ``row`` of a component that is not used (its event, component
+    and reason written by the caller): no prediction, innovation, sigma, NIS or gate, no
+    degrees of freedom, not accepted (the values of :data:`LEDGER_COLUMNS`)."""
+    led_pred[row] = np.nan
+    led_innov[row] = np.nan
+    led_sigma[row] = np.nan
+    led_nis[row] = np.nan
+    led_dof[row] = 0
+    led_gate[row] = np.nan
+    led_accepted[row] = False
+
+
+@jit
 def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
-                         state_t, state_rows, state_P, hold, pitch_limit_rad, tau_s, transition, ref_t, ref_x):
+                         state_t, state_rows, state_P, hold, pitch_limit_rad, tau_s, transition, ref_t, ref_x, lin):
     """Predict through and record every output time before ``t_limit`` (or at it, if inclusive),
-    about the reference track ``ref_t``, ``ref_x`` when it has rows (the linearised filter).
+    about the reference track ``ref_t``, ``ref_x`` when it has rows (the linearised filter;
+    ``lin``: :func:`~kalnav_cli.core.linearised.linearised_work`).
 
     Rows go into the chunk's buffers at ``k - carry[_K_BASE]``; ``state_rows`` gets the state,
     whether the filter is in zup mode (``hold``) and, when the controller track is on, its
@@ -189,7 +203,7 @@ def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step
             break
         if ref_t.shape[0] > 0:
             clock[_T] = predict_to_reference(x, P, clock[_T], t_out, predict_step_s, q_body, work, hold, transition,
-                                             ref_t, ref_x)
+                                             ref_t, ref_x, lin)
         else:
             clock[_T] = predict_to(x, P, clock[_T], t_out, predict_step_s, q_body, work, hold, transition)
         if abs(x[PITCH]) > pitch_limit_rad:
@@ -211,7 +225,7 @@ def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step
     carry[_K_OUT] = k
 
 
-@jit
+@jit_loop
 def replay_events(
     begin, end,
     event_t, event_sensor, event_z, event_sigma, event_skip,
@@ -221,7 +235,7 @@ def replay_events(
     state_t, state_rows, state_P,
     led_event, led_comp, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted, led_reason,
     sensor_measured, sensor_zupt_speed, sensor_zupt_withheld, options, reset_variance,
-    zupt, guard, rec_i, rec_f, transition, ref_t, ref_x,
+    zupt, guard, rec_i, rec_f, transition, ref_t, ref_x, scratch,
 ):
     """Replay events ``begin:end``; the filter state is carried in ``x``, ``P``, ``clock``,
     ``carry``, ``zupt`` and ``guard``.
@@ -238,22 +252,13 @@ def replay_events(
     emptied, the event to resume from (else ``end``); ``zupt`` the zup mode
     (:mod:`~kalnav_cli.replay.zupt`); ``guard`` the failure check's counts
     (:mod:`~kalnav_cli.replay.supervision`). The chunk's output and ledger buffers are filled
-    in place; see :func:`run_filter` for their meaning.
-
-    Helpers are handed arrays only where they must: every array handed to a function, inlined
-    or not, costs a reference-count increment and decrement.
+    in place; see :func:`run_filter` for their meaning. ``scratch`` is :func:`loop_scratch`:
+    the loop is compiled without reference counting (:func:`~kalnav_cli.core.jit.jit_loop`),
+    so it allocates nothing and copies arrays element by element.
     """
     t0 = clock[_T0]
-    work = predict_work()
-    H = np.empty(N_STATES)
-    ph = np.empty(N_STATES)
-    x_w = np.empty(N_STATES)
-    P_w = np.empty((N_STATES, N_STATES))
-    comps = np.empty(3, dtype=np.int64)
-    nu_prior = np.empty(3)
-    s_prior = np.empty(3)
+    work, lin, H, ph, x_w, P_w, x_ref, comps, nu_prior, s_prior = scratch
     linearised = ref_t.shape[0] > 0
-    x_ref = np.empty(N_STATES)
     zupt_on = options[ZUPT_ON] > 0.0
     fail_on = options[FAIL_ON] > 0.0
     tau_s = options[CONTROL_TAU_S]
@@ -275,15 +280,15 @@ def replay_events(
             hold = False
             t_from = zupt[Z_LAST_VOTE]
         # Every output time strictly before this event (ties are recorded after the readings).
-        # (checked here first: a call with this many arrays costs more than the check)
+        # (checked here first: most events have no output time before them)
         if carry[_K_OUT] - carry[_K_BASE] < state_t.shape[0] and t0 + carry[_K_OUT] * output_step_s < t_e:
             record_outputs_until(t_e, False, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
                                  state_t, state_rows, state_P, zupt[Z_ON] == 1.0, limit, tau_s, transition,
-                                 ref_t, ref_x)
+                                 ref_t, ref_x, lin)
         if t_e - t_from >= NEGLIGIBLE_SPAN_S:
             if linearised:
                 clock[_T] = predict_to_reference(x, P, t_from, t_e, predict_step_s, q_body, work, hold, transition,
-                                                 ref_t, ref_x)
+                                                 ref_t, ref_x, lin)
             else:
                 clock[_T] = predict_to(x, P, t_from, t_e, predict_step_s, q_body, work, hold, transition)
             if abs(x[PITCH]) > limit:
@@ -322,6 +327,7 @@ def replay_events(
                 led_event[row] = e
                 led_comp[row] = c
                 led_reason[row] = records.MISSING
+                _unused_row(row, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted)
                 row += 1
             continue
 
@@ -369,6 +375,8 @@ def replay_events(
                 nu_prior[n_valid] = nu
                 s_prior[n_valid] = s_c
                 n_valid += 1
+            else:
+                _unused_row(row, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted)
             row += 1
         if n_valid == 0:
             continue
@@ -388,8 +396,7 @@ def replay_events(
                 apply_update(x, P, ph, nu, S)
         else:
             # Sequential scalar updates on a working copy; the reading is kept or gated as a whole.
-            x_w[:] = x
-            P_w[:] = P
+            copy_estimate(x, P, x_w, P_w)
             for i in range(n_valid):
                 c = comps[i]
                 if linearised:
@@ -407,8 +414,7 @@ def replay_events(
                 nis += nu * nu / S
             accepted = valid and nis <= sensor_gate[s, n_valid]
             if accepted and not failed:
-                x[:] = x_w
-                P[:] = P_w
+                copy_estimate(x_w, P_w, x, P)
         if accepted and not failed and (tau_s > 0.0 or abs(x[PITCH]) > limit):
             _updated(x, bx, by, bz, t_e, tau_s, limit, carry, clock)
         gate = sensor_gate[s, n_valid]
@@ -556,6 +562,7 @@ def run_filter(
     q_body = np.asarray(q_body, dtype=float)
     row_end = np.cumsum(event_rows)
     buffers = _ChunkBuffers()
+    scratch = loop_scratch()
     for begin in range(0, n_events, CHUNK_EVENTS):
         end = min(begin + CHUNK_EVENTS, n_events)
         if progress is not None:
@@ -571,7 +578,7 @@ def run_filter(
                 sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
                 predict_step_s, output_step_s, q_body,
                 x, P, clock, carry, states["t"], states["rows"], states["P"], *ledger.values(), *loop_tail,
-                zupt, guard, log.rec_i, log.rec_f, int(transition), ref_t, ref_x,
+                zupt, guard, log.rec_i, log.rec_f, int(transition), ref_t, ref_x, scratch,
             )
             log.drain(carry)
         _hand_over(sink, states, ledger, carry, control)
@@ -581,8 +588,9 @@ def run_filter(
         states, ledger = buffers.get(n_out - carry[_K_OUT], 0)
         carry[_K_BASE], carry[_ROW_BASE] = carry[_K_OUT], carry[_ROW]
         record_outputs_until(t_end, True, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body,
-                             predict_work(), states["t"], states["rows"], states["P"], zupt[Z_ON] == 1.0,
-                             options[PITCH_LIMIT_RAD], options[CONTROL_TAU_S], int(transition), ref_t, ref_x)
+                             scratch[0], states["t"], states["rows"], states["P"], zupt[Z_ON] == 1.0,
+                             options[PITCH_LIMIT_RAD], options[CONTROL_TAU_S], int(transition), ref_t, ref_x,
+                             scratch[1])
         _hand_over(sink, states, ledger, carry, control)
     if carry[_CLAMPS] > 0:
         log.add(records.PITCH_CLAMPED, -1, clock[_CLAMP_T], carry[_CLAMPS], clock[_CLAMP_PITCH],
@@ -592,6 +600,18 @@ def run_filter(
                status_event=int(carry[_STATUS_EVENT]), filter_events=log.result(), pitch_clamps=int(carry[_CLAMPS]),
                sensor_failed=guard[:, G_STATUS] == FAILED, options=options, sensor_measured=sensor_measured)
     return out
+
+
+def loop_scratch():
+    """The scratch buffers of :func:`replay_events`, made once per run: ``(work, lin, H, ph,
+    x_w, P_w, x_ref, comps, nu_prior, s_prior)`` = the prediction's
+    (:func:`~kalnav_cli.core.ekf.predict_work`) and the linearised prediction's
+    (:func:`~kalnav_cli.core.linearised.linearised_work`) work space, a Jacobian row and
+    ``P H^T`` (8), the working copy of the estimate of a multi-component reading (8 and
+    (8, 8)), the reference at a reading (8), and the valid components of a reading with their
+    prior innovations and variances (3 each)."""
+    return (predict_work(), linearised_work(), np.empty(N_STATES), np.empty(N_STATES), np.empty(N_STATES),
+            np.empty((N_STATES, N_STATES)), np.empty(N_STATES), np.empty(3, dtype=np.int64), np.empty(3), np.empty(3))
 
 
 def _reference_arrays(reference):
@@ -634,7 +654,9 @@ def ledger_rows(event_z, event_sensor, sensor_dim):
     return np.where(n_present == 0, sensor_dim[event_sensor], n_present).astype(np.int64)
 
 
-#: The ledger columns and their fill value before the loop writes a row (dtype from the value).
+#: The ledger columns and the value of a column where it does not apply (dtype from the value).
+#: The loop writes every column of every row (:func:`_unused_row` for a component not used),
+#: so the buffers are not filled beforehand.
 LEDGER_COLUMNS = {
     "ledger_event": np.int64(-1),
     "ledger_component": np.int64(-1),
@@ -657,9 +679,9 @@ class _ChunkBuffers:
         self.ledger = {name: np.empty(0, dtype=np.asarray(fill).dtype) for name, fill in LEDGER_COLUMNS.items()}
 
     def get(self, n_states, n_ledger):
-        """Buffers of ``n_states`` state rows and ``n_ledger`` ledger rows (ledger filled with
-        :data:`LEDGER_COLUMNS`' values). A buffer grows to at least twice its size, so that
-        chunks of slowly growing needs reuse memory instead of touching fresh pages."""
+        """Buffers of ``n_states`` state rows and ``n_ledger`` ledger rows (not filled: the loop
+        writes every row). A buffer grows to at least twice its size, so that chunks of slowly
+        growing needs reuse memory instead of touching fresh pages."""
         if self.states["t"].shape[0] < n_states:
             self.states = _state_buffers(max(n_states, 2 * self.states["t"].shape[0]))
         if self.ledger["ledger_event"].shape[0] < n_ledger:
@@ -667,8 +689,6 @@ class _ChunkBuffers:
             self.ledger = {name: np.empty(size, dtype=column.dtype) for name, column in self.ledger.items()}
         states = {name: column[:n_states] for name, column in self.states.items()}
         ledger = {name: column[:n_ledger] for name, column in self.ledger.items()}
-        for name, column in ledger.items():
-            column.fill(LEDGER_COLUMNS[name])
         return states, ledger
 
 

@@ -30,10 +30,8 @@ tested against the gate without being applied, and ``probation_passes`` passes i
 (a repeat of the previous value does not count) bring the sensor back.
 
 The state lives in one per-sensor array, ``guard`` (counts held as floats), with named slots
-and the window's buffers; everything is compiled into the loop. The loop's helpers here take
-that one array and scalars: every array handed to a function, inlined or not, costs the loop a
-reference-count increment and decrement (measured: 29 of them per event made the loop 1.5x
-slower).
+and the window's buffers; everything is compiled into the loop, which runs without numba's
+reference counting (:func:`~kalnav_cli.core.jit.jit_loop`): nothing here may allocate an array.
 """
 
 import math

@@ -146,7 +146,8 @@ def calibrate(log_paths, config: Config, reference_path=None, sort=False) -> Cal
             readings[name] = (t[order], MODEL_MODULES[sensors.types[i]].convert(log.values[rows[order]],
                                                                                  sensors.params[i]))
     reference = None if reference_path is None else read_reference(reference_path)
-    infos = {name: SensorInfo(sensor.type, tuple(sensor.params.get("lever_arm_body_m", (0.0, 0.0, 0.0))))
+    infos = {name: SensorInfo(sensor.type, tuple(sensor.params.get("lever_arm_body_m", (0.0, 0.0, 0.0))),
+                              sensor.params.get("lateral_offset_m", 0.0))
              for name, sensor in config.sensors.items()}
     calibration = calibrate_readings(readings, infos, config.vehicle.wheelbase_m, reference)
     figures = _figures(calibration, readings, infos, config.vehicle.wheelbase_m, reference)

@@ -61,9 +61,10 @@ def test_builtin_default_is_the_sample_vehicle():
         "ahrs": {"sigma_deg": 0.5, "yaw_sigma_factor": 3.0, "bias_deg": (0.0, 0.0, 0.0), "yaw_deviation_deg": ()},
         "compass": {"sigma_deg": 2.0, "convention": "yaw_rad", "declination_deg": 0.0, "bias_deg": 0.0,
                     "deviation_deg": ()},
-        "doppler": {"sigma_min_mps": 0.05, "scale_factor": 0.02, "zupt_speed_mps": 0.2, "slant_deg": 30.0,
+        "doppler": {"sigma_min_mps": 0.05, "scale_factor": 0.02, "zupt_speed_mps": 0.2, "lateral_offset_m": 0.0,
+                    "slant_deg": 30.0, "scale_error": 0.0},
+        "encoder": {"sigma_min_mps": 0.02, "scale_factor": 0.01, "zupt_speed_mps": 0.1, "lateral_offset_m": 0.0,
                     "scale_error": 0.0},
-        "encoder": {"sigma_min_mps": 0.02, "scale_factor": 0.01, "zupt_speed_mps": 0.1, "scale_error": 0.0},
         "gps": {"sigma_m": (1.5, 1.5, 3.0), "lever_arm_body_m": (0.0, 1.0, 1.5), "bias_m": (0.0, 0.0, 0.0)},
         "gyro": {"sigma_degps": 0.3, "bias_degps": 0.0},
         "steering": {"sigma_deg": 0.5, "steering_ratio": 1.0, "min_speed_mps": 0.3, "bias_deg": 0.0,
@@ -86,7 +87,7 @@ def test_missing_keys_take_the_schema_defaults(tmp_path):
     assert cfg.filter.initial.sigma_yaw_rate_degps == 5.0
     assert cfg.sensors["enc"] == SensorConfig("enc", "encoder", True, True, 0.997, 0.0,
                                               {"sigma_min_mps": 0.02, "scale_factor": 0.01, "zupt_speed_mps": 0.1,
-                                               "scale_error": 0.0})
+                                               "lateral_offset_m": 0.0, "scale_error": 0.0})
     empty = load_config(write(tmp_path, "", "empty.toml"))
     assert dict(empty.sensors) == {} and empty.to_dict()["sensors"] == {}
 
@@ -212,7 +213,8 @@ def test_to_toml_is_deterministic_with_fixed_key_order(tmp_path):
                                     "zupt", "failure"]
     assert list(data["sensors"]) == ["a", "b"]
     assert list(data["sensors"]["b"]) == ["type", "enabled", "gate", "gate_probability", "time_offset_s",
-                                         "sigma_min_mps", "scale_factor", "zupt_speed_mps", "scale_error"]
+                                         "sigma_min_mps", "scale_factor", "zupt_speed_mps", "lateral_offset_m",
+                                         "scale_error"]
     assert list(data["inputs"]["zz"]) == ["match", "time_column", "time_scale", "time_offset_s",
                                          "columns", "scale"]
     assert list(data["inputs"]["zz"]["columns"]) == ["a.v", "b.v"]

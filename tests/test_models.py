@@ -8,7 +8,7 @@ from numdiff import central_jacobian
 from test_core_kinematics import random_states
 
 from kalnav_cli.core.angles import wrap
-from kalnav_cli.core.state import V, WZ, YAW
+from kalnav_cli.core.state import N_STATES, V, WZ, YAW
 from kalnav_cli.models import compass, doppler, encoder, steering
 from kalnav_cli.models.dispatch import MODEL_MODULES, measure, sensor_parameters, usable
 from kalnav_cli.models.registry import SENSOR_TYPES
@@ -16,8 +16,8 @@ from kalnav_cli.errors import ModelError
 
 #: A config-like parameter set per type, exercising every parameter (lever arms non-zero).
 EXAMPLE_PARAMS = {
-    "encoder": {"sigma_min_mps": 0.02, "scale_factor": 0.01},
-    "doppler": {"sigma_min_mps": 0.05, "scale_factor": 0.02, "slant_deg": 30.0},
+    "encoder": {"sigma_min_mps": 0.02, "scale_factor": 0.01, "lateral_offset_m": -0.76},
+    "doppler": {"sigma_min_mps": 0.05, "scale_factor": 0.02, "slant_deg": 30.0, "lateral_offset_m": 0.3},
     "steering": {"sigma_deg": 0.5, "steering_ratio": 15.0, "min_speed_mps": 0.3},
     "gyro": {"sigma_degps": 0.3},
     "compass": {"sigma_deg": 2.0, "convention": "heading_deg", "declination_deg": -11.0},
@@ -192,3 +192,18 @@ def test_steering_correction_refuses_a_cubic_without_an_inverse():
     params = sensor_parameters("steering", {**EXAMPLE_PARAMS["steering"], "cubic_per_rad2": -3.0}, WHEELBASE_M)
     with pytest.raises(ModelError, match="steering: the correction does not converge at the reading 0.6"):
         steering.correct(np.array([[0.6, np.nan, np.nan]]), params)
+
+
+@pytest.mark.parametrize("type_name", ["encoder", "doppler"])
+def test_a_speed_sensor_off_the_centreline_reads_v_plus_wz_times_its_lateral_offset(type_name):
+    """A rigid body without side slip: a wheel at body x = l moves at (v + wz l) along body y; a
+    left wheel (l < 0) reads low in a left turn (wz > 0)."""
+    x = np.zeros(N_STATES)
+    x[V], x[WZ] = 10.0, 0.5
+    params = sensor_parameters(type_name, EXAMPLE_PARAMS[type_name], WHEELBASE_M)
+    offset = EXAMPLE_PARAMS[type_name]["lateral_offset_m"]
+    H = np.empty(N_STATES)
+    assert measure(SENSOR_TYPES[type_name].code, 0, x, params, H) == pytest.approx(10.0 + 0.5 * offset, rel=1e-15)
+    assert (H[V], H[WZ]) == (1.0, offset) and np.count_nonzero(H) == 2
+    centred = sensor_parameters(type_name, {**EXAMPLE_PARAMS[type_name], "lateral_offset_m": 0.0}, WHEELBASE_M)
+    assert measure(SENSOR_TYPES[type_name].code, 0, x, centred, H) == 10.0 and H[WZ] == 0.0

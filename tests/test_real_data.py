@@ -84,8 +84,8 @@ def test_victoria_park_calibrates_encoder_scale_and_steering_bias_without_a_gyro
           f"scale_error {steering['scale_error']:+.4f}, cubic {steering['cubic_per_rad2']:+.3f} /rad^2")
     # each value written with its sigma and the gyro-free method in the comment above it
     comments = " ".join(line[2:] for line in vp["text"].splitlines() if line.startswith("# "))
-    assert comments.count("(1 sigma): bicycle model (no gyro) dead-reckoned from encoder and steering vs gps "
-                          "positions in windows of 40 s") == 4  # encoder scale; steering bias, scale, cubic
+    assert comments.count("(1 sigma): bicycle model (no gyro) dead-reckoned from encoder and steering, encoder "
+                          "at -0.76 m on body x vs gps positions in windows of 40 s") == 4  # k; steering b, s, c3
     assert "kalnav calibrate: 4 of 5 parameters determined" in vp["stdout"]
     assert "steering.time_offset_s: not fitted by the gyro-free odometry fit" in vp["stderr"]
     # plausible for a car: a small scale error, a steering bias under a degree

@@ -303,6 +303,9 @@ def _speed_noise(sigma_min_mps: float, scale_factor: float, zupt_speed_mps: floa
         Key("zupt_speed_mps", NUMBER, zupt_speed_mps,
             "Zero-velocity threshold: a reading below this |speed| votes 'stopped' ([filter.zupt]).",
             "m/s", gt(0)),
+        Key("lateral_offset_m", NUMBER, 0.0,
+            "Mounting: body x (right positive) of the wheel or radar from the reference point; it reads "
+            "v + wz * lateral_offset_m along body y (a rear-left wheel 0.76 m left: -0.76).", "m"),
     )
 
 

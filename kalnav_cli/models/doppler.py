@@ -1,8 +1,9 @@
 """Doppler ground-speed radar (seed 7.2, 8.3.2; SPEC 6.2).
 
 The beam is slanted down by ``slant`` from body forward, so the radar reads ``v cos(slant)``;
-the reading is converted to ``z = v_dop / cos(slant)``. Then as the encoder: ``h(x) = v``,
-``H = e_v``, ``sigma = max(sigma_min, SF |z|)`` on the converted speed.
+the reading is converted to ``z = v_dop / cos(slant)``. Then as the encoder, mounting offset
+included: ``h(x) = v + wz l``, ``H = e_v + l e_wz``, ``sigma = max(sigma_min, SF |z|)`` on the
+converted speed.
 
 Calibration (``scale_error`` k): the converted speed is ``(1 + k) v`` and is corrected to
 ``z / (1 + k)``; the sigma is taken on the corrected speed.
@@ -14,7 +15,10 @@ import numpy as np
 
 from kalnav_cli.models import encoder
 
-SIGMA_MIN, SCALE_FACTOR, COS_SLANT, SCALE_ERROR = range(4)
+#: Parameter slots: the encoder's four (its predict and jacobian are used), then the slant.
+SIGMA_MIN, SCALE_FACTOR, SCALE_ERROR, LATERAL_OFFSET = (encoder.SIGMA_MIN, encoder.SCALE_FACTOR, encoder.SCALE_ERROR,
+                                                     encoder.LATERAL_OFFSET)
+COS_SLANT = 4
 
 noise_sigma = encoder.noise_sigma
 predict = encoder.predict
@@ -22,11 +26,10 @@ jacobian = encoder.jacobian
 
 
 def from_config(params, wheelbase_m):
-    """Parameters from ``sigma_min_mps``, ``scale_factor``, ``slant_deg`` and ``scale_error``
-    (absent: 0, no correction)."""
+    """The encoder's parameters (``sigma_min_mps``, ``scale_factor``, ``scale_error``,
+    ``lateral_offset_m``), then ``cos(slant_deg)``."""
     cos_slant = math.cos(math.radians(params["slant_deg"]))
-    return np.array([params["sigma_min_mps"], params["scale_factor"], cos_slant, params.get("scale_error", 0.0)],
-                    dtype=float)
+    return np.append(encoder.from_config(params, wheelbase_m), cos_slant)
 
 
 def convert(values, params):

@@ -90,10 +90,14 @@ def fit_linear(design: np.ndarray, observed: np.ndarray, blocks: np.ndarray) -> 
             break
         kept = again
     params = np.linalg.lstsq(design[kept], observed[kept], rcond=None)[0]
-    return _with_covariance(design[kept], observed[kept] - design[kept] @ params, blocks[kept], params, kept)
+    return fit_covariance(design[kept], observed[kept] - design[kept] @ params, blocks[kept], params, kept)
 
 
-def _with_covariance(design, residual, blocks, params, kept) -> LinearFit:
+def fit_covariance(design, residual, blocks, params, kept) -> LinearFit:
+    """The :class:`LinearFit` of ``params`` with its misfit-scaled covariance, inflated by the
+    largest clustered-to-plain variance ratio when the residuals of ``blocks`` (time blocks,
+    shape (n,)) are correlated (module docstring). ``design`` (n, p) and ``residual`` (n,) are
+    the kept rows; ``kept`` is stored as given."""
     n, p = design.shape
     # s^2 = RSS / (n - p);  C = s^2 (A^T A)^-1
     misfit = float(residual @ residual) / max(n - p, 1)
@@ -146,7 +150,7 @@ def fit_time_offset(build, rows: np.ndarray) -> tuple:
         rate = ((ahead[0][use] - behind[0][use]) @ params - (ahead[1][use] - behind[1][use])) / (2.0 * LAG_HALF_SPAN_S)
         joint = np.column_stack((design[use], rate))
         joint_params = np.linalg.lstsq(joint, observed[use], rcond=None)[0]
-        fit = _with_covariance(joint, observed[use] - joint @ joint_params, np.zeros(use.sum(), dtype=np.int64),
+        fit = fit_covariance(joint, observed[use] - joint @ joint_params, np.zeros(use.sum(), dtype=np.int64),
                                joint_params, use)
         step, sigma = float(fit.params[-1]), float(fit.sigmas[-1])
         if not np.isfinite(sigma) or sigma == 0.0:

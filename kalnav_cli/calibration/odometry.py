@@ -37,7 +37,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from kalnav_cli.calibration.estimates import Estimate, undetermined
-from kalnav_cli.calibration.lsq import _with_covariance, fit_linear, time_blocks
+from kalnav_cli.calibration.lsq import fit_covariance, fit_linear, time_blocks
 from kalnav_cli.calibration.motion import Series
 from kalnav_cli.calibration.observability import (
     MAX_INTERP_GAP_S,
@@ -262,8 +262,8 @@ def _solve(problem: _Problem, columns: int, shared0: np.ndarray, kept: np.ndarra
     n, n_params = len(residual_kept), columns + 3 * problem.n_windows
     blocks = np.repeat(time_blocks(problem.t_fix[kept]), 2)
     # the profiled Jacobian is J_g with the poses' columns projected out (to first order)
-    covariance = _with_covariance(fit.jac, residual_kept, blocks, p, np.ones(n, dtype=bool)).covariance
-    # _with_covariance divides the RSS by n - columns; the poses are parameters too
+    covariance = fit_covariance(fit.jac, residual_kept, blocks, p, np.ones(n, dtype=bool)).covariance
+    # fit_covariance divides the RSS by n - columns; the poses are parameters too
     covariance = covariance * (n - columns) / max(n - n_params, 1)
     return _Solution(shared_of(p), poses, kept, covariance,
                      math.sqrt(float(residual_kept @ residual_kept) / max(n - n_params, 1)))

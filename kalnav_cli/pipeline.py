@@ -25,13 +25,13 @@ from kalnav_cli.core.process_noise import body_noise_density
 from kalnav_cli.coded import Coded
 from kalnav_cli.coded import concatenate as coded_concatenate
 from kalnav_cli.core.state import N_STATES, STATE_NAMES, UPPER_TRIANGLE, X, Z, covariance_column
-from kalnav_cli.errors import KalnavError, ModelError
+from kalnav_cli.errors import KalnavError
 from kalnav_cli.health import assess_health
 from kalnav_cli.initialisation import initial_estimate
 from kalnav_cli.io.logs import read_logs
 from kalnav_cli.io.tables import return_freed_memory
 from kalnav_cli.io.writers import RunWriter, write_run
-from kalnav_cli.models.dispatch import MAX_PARAMS, MODEL_MODULES, sensor_parameters
+from kalnav_cli.models.dispatch import MAX_PARAMS, MODEL_MODULES, filter_readings, sensor_parameters
 from kalnav_cli.models.registry import ALL_FIELDS, MAX_FIELDS, SENSOR_TYPES
 from kalnav_cli.reference import linearisation
 from kalnav_cli.replay import records
@@ -163,10 +163,7 @@ def measurements(values, sigmas, sensors: SensorTable, sensor_of_row):
         if not rows.any():
             continue
         module = MODEL_MODULES[type_name]
-        try:
-            values[rows] = module.correct(module.convert(values[rows], sensors.params[i]), sensors.params[i])
-        except ModelError as err:
-            raise ModelError(f"sensors.{sensors.names[i]}: {err}") from None
+        values[rows] = filter_readings(type_name, sensors.names[i], values[rows], sensors.params[i])
         for c in range(sensors.dim[i]):
             modelled = module.noise_sigma(values[rows, c], sensors.params[i], c)
             override = sigmas[rows, c]

@@ -10,7 +10,7 @@ from test_core_kinematics import random_states
 from kalnav_cli.core.angles import wrap
 from kalnav_cli.core.state import N_STATES, V, WZ, YAW
 from kalnav_cli.models import compass, doppler, encoder, steering
-from kalnav_cli.models.dispatch import MODEL_MODULES, measure, sensor_parameters, usable
+from kalnav_cli.models.dispatch import MODEL_MODULES, filter_readings, measure, sensor_parameters, usable
 from kalnav_cli.models.registry import SENSOR_TYPES
 from kalnav_cli.errors import ModelError
 
@@ -192,6 +192,15 @@ def test_steering_correction_refuses_a_cubic_without_an_inverse():
     params = sensor_parameters("steering", {**EXAMPLE_PARAMS["steering"], "cubic_per_rad2": -3.0}, WHEELBASE_M)
     with pytest.raises(ModelError, match="steering: the correction does not converge at the reading 0.6"):
         steering.correct(np.array([[0.6, np.nan, np.nan]]), params)
+    # the readings as the filter sees them: converted (hand wheel / ratio 15), then corrected,
+    # a failure naming the configured sensor
+    hand_wheel = np.array([[9.0, np.nan, np.nan]])  # road wheel 0.6 rad
+    with pytest.raises(ModelError, match=r"^sensors\.front: steering: the correction does not converge at the reading 0.6"):
+        filter_readings("steering", "front", hand_wheel, params)
+    plain = sensor_parameters("steering", EXAMPLE_PARAMS["steering"], WHEELBASE_M)
+    np.testing.assert_array_equal(filter_readings("steering", "front", hand_wheel, plain),
+                                  steering.convert(hand_wheel, plain))
+    assert filter_readings("steering", "front", hand_wheel, plain)[0, 0] == pytest.approx(0.6, rel=1e-15)
 
 
 @pytest.mark.parametrize("type_name", ["encoder", "doppler"])

@@ -13,9 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kalnav_cli.errors import ModelError
 from kalnav_cli.io.logs import LogData, read_logs
-from kalnav_cli.models.dispatch import MODEL_MODULES, sensor_parameters
+from kalnav_cli.models.dispatch import filter_readings, sensor_parameters
 from kalnav_cli.models.registry import SENSOR_TYPES
 
 
@@ -153,11 +152,7 @@ def _stream(log: LogData, index: int, sensor, wheelbase_m: float) -> Stream:
     repeated[1:] = t[1:] == t[:-1]
     params = sensor_parameters(sensor.type, sensor.params, wheelbase_m)
     # converted, then corrected by the config's calibration keys, as the replay sees them
-    model = MODEL_MODULES[sensor.type]
-    try:
-        z = model.correct(model.convert(log.values[kept[~repeated]], params), params)
-    except ModelError as err:
-        raise ModelError(f"sensors.{sensor.name}: {err}") from None
+    z = filter_readings(sensor.type, sensor.name, log.values[kept[~repeated]], params)
     return Stream(
         name=sensor.name,
         type=sensor.type,

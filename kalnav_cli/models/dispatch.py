@@ -8,6 +8,7 @@ Every model module defines the same functions (see :mod:`kalnav_cli.models.encod
 import numpy as np
 
 from kalnav_cli.core.jit import jit
+from kalnav_cli.errors import ModelError
 from kalnav_cli.models import ahrs, compass, doppler, encoder, gps, gyro, steering, survey
 from kalnav_cli.models.registry import AHRS, COMPASS, DOPPLER, ENCODER, GPS, GYRO, STEERING, SURVEY, SENSOR_TYPES
 
@@ -27,6 +28,22 @@ MODEL_MODULES = {
 MAX_PARAMS = 9
 
 assert set(MODEL_MODULES) == set(SENSOR_TYPES)
+
+
+def filter_readings(type_name: str, sensor_name: str, raw, params) -> np.ndarray:
+    """Raw readings (n, 3) as the filter sees them: the model's ``convert`` (units, slant,
+    heading convention, steering ratio), then its ``correct`` (the calibration keys).
+
+    Raises
+    ------
+    ModelError
+        A reading the calibration cannot invert, its message prefixed with ``sensors.<name>``.
+    """
+    module = MODEL_MODULES[type_name]
+    try:
+        return module.correct(module.convert(raw, params), params)
+    except ModelError as err:
+        raise ModelError(f"sensors.{sensor_name}: {err}") from None
 
 
 def sensor_parameters(type_name: str, params: dict, wheelbase_m: float) -> np.ndarray:

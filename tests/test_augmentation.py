@@ -30,7 +30,7 @@ from kalnav_cli.core.correlation import (
     fill_transition,
     propagate_blocks,
 )
-from kalnav_cli.core.ekf import scalar_update
+from kalnav_cli.core.ekf import sequential_update
 from kalnav_cli.core.state import (
     IS_ANGLE,
     N_STATES,
@@ -181,11 +181,12 @@ def test_sequential_scalar_updates_with_calibration_states_equal_the_joint_updat
     K = P @ H.T @ np.linalg.inv(S)
     x_joint = x + K @ (z - h)
     P_joint = (np.eye(n) - K @ H) @ P
-    x_seq, P_seq, ph, Hc = x.copy(), P.copy(), np.empty(n), np.empty(n)
+    x_seq, P_seq, H_rows, nu = x.copy(), P.copy(), np.empty((3, n)), np.empty(3)
     code = SENSOR_TYPES["gps"].code
     for c in range(3):
-        hc = measure_reading(code, c, x_seq, params, aug[None, :], 0, Hc)
-        scalar_update(x_seq, P_seq, Hc, z[c] - hc, R[c, c], ph)
+        nu[c] = z[c] - measure_reading(code, c, x_seq, params, aug[None, :], 0, H_rows[c])
+    nis = sequential_update(x_seq, P_seq, H_rows, nu, np.diag(R).copy(), 3, np.empty((3, n)), np.empty(3))
+    assert nis == pytest.approx((z - h) @ np.linalg.solve(S, z - h), rel=1e-10)
     x_joint[:N_STATES][IS_ANGLE] = wrap(x_joint[:N_STATES][IS_ANGLE])
     np.testing.assert_allclose(x_seq, x_joint, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(P_seq, P_joint, rtol=1e-10, atol=1e-12)

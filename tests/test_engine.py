@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from kalnav_cli.core.ekf import predict, predict_work, scalar_update
+from kalnav_cli.core.ekf import predict, predict_work, sequential_update
 from kalnav_cli.core.state import N_STATES, V, WZ
 from kalnav_cli.models.dispatch import MAX_PARAMS, sensor_parameters
 from kalnav_cli.models.registry import SENSOR_TYPES
@@ -84,13 +84,41 @@ def test_sequential_scalar_updates_equal_joint_update_on_linear_case():
     np.testing.assert_allclose(out["ledger_innovation_sigma"], np.sqrt(np.diag(S)))
 
 
+def test_a_nonlinear_reading_is_the_joint_update_linearised_at_the_prior():
+    # GPS with a lever arm: h depends on the attitude, so re-linearising between the components
+    # would differ at second order; the loop linearises the reading once (SPEC 11.1)
+    from kalnav_cli.models.dispatch import measure
+
+    rng = np.random.default_rng(6)
+    A = rng.normal(size=(N_STATES, N_STATES))
+    P0 = 0.05 * (A @ A.T) + 0.1 * np.eye(N_STATES)
+    x0 = np.array([1.0, 2.0, 3.0, 4.0, 0.1, 0.2, 0.3, 0.05])
+    arm = {"sigma_m": (0.5, 0.7, 0.9), "lever_arm_body_m": (0.8, 1.5, 1.2)}
+    params = sensor_parameters("gps", arm, 2.7)
+    h, H = np.empty(3), np.empty((3, N_STATES))
+    for c in range(3):
+        h[c] = measure(GPS.code, c, x0, params, H[c])
+    z = h + np.array([0.4, -0.3, 0.6])
+    out = run([(0.0, 0, z, arm["sigma_m"])], [("gps", arm, None)], x0=x0, P0=P0)
+    S = H @ P0 @ H.T + np.diag(np.square(arm["sigma_m"]))
+    K = P0 @ H.T @ np.linalg.inv(S)
+    np.testing.assert_allclose(out["final_x"], x0 + K @ (z - h), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out["final_P"], (np.eye(N_STATES) - K @ H) @ P0, rtol=1e-10, atol=1e-12)
+    assert out["ledger_nis"][0] == pytest.approx((z - h) @ np.linalg.solve(S, z - h), rel=1e-12)
+    assert np.array_equal(out["final_P"], out["final_P"].T)
+
+
 def test_short_form_update_equals_joseph_form_for_optimal_gain():
     rng = np.random.default_rng(5)
     A = rng.normal(size=(N_STATES, N_STATES))
     P = A @ A.T + np.eye(N_STATES)
     H = rng.normal(size=N_STATES)
     x, P_short = np.zeros(N_STATES), P.copy()
-    S = scalar_update(x, P_short, H, 0.7, 0.3, np.empty(N_STATES))
+    S_seq = np.empty(1)
+    nis = sequential_update(x, P_short, H[None, :], np.array([0.7]), np.array([0.3]), 1, np.empty((1, N_STATES)), S_seq)
+    S = S_seq[0]
+    assert S == pytest.approx(H @ P @ H + 0.3, rel=1e-12)
+    assert nis == pytest.approx(0.7**2 / S, rel=1e-12)
     K = P @ H / S
     A_ = np.eye(N_STATES) - np.outer(K, H)
     P_joseph = A_ @ P @ A_.T + 0.3 * np.outer(K, K)

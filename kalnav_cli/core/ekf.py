@@ -184,83 +184,133 @@ def _project(P, H, ph, n):
 
 
 @jit
-def scalar_update(x, P, H, innovation, r_var, ph):
-    """Apply one scalar measurement in place; returns the innovation variance S.
+def decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m):
+    """Sequential scalar processing of the ``m`` components of one reading, linearised once at
+    the prior: the joint update of the reading (SPEC 11.1, pseudo-code of section 2), as scalars,
+    without changing x or P (so the reading can be gated as a whole before it is applied).
 
-    Short form with exact symmetry (SPEC 11.2)::
+    With ``P_i`` the covariance after components ``0 .. i-1`` were applied and
+    ``ph_i = P_i H_i^T``::
 
-        S = H P H^T + R ;  K = P H^T / S ;  x += K nu ;  P -= (P H^T)(P H^T)^T / S
+        ph_i = P H_i^T - sum_{j<i} ph_j (H_i ph_j) / S_j
+        nu_i = (z_i - h_i(x)) - sum_{j<i} (H_i ph_j) / S_j nu_j
+        S_i  = H_i ph_i + R_i
 
-    Equal to the Joseph form for the optimal gain; the upper triangle is updated and mirrored,
-    so P stays exactly symmetric, and the replay loop checks that its diagonal stays positive.
+    Parameters
+    ----------
+    H_rows : numpy.ndarray, shape (>= m, n)
+        The components' Jacobian rows at the prior.
+    ph_rows : numpy.ndarray, shape (>= m, n)
+        On entry ``P H_i^T`` at the prior (:func:`project`), on return ``ph_i``.
+    innovations : numpy.ndarray, shape (>= m,)
+        On entry ``z_i - h_i(x)`` at the prior (wrapped for angles), on return ``nu_i``.
+    r_vars : numpy.ndarray, shape (>= m,)
+        Measurement variances ``R_i`` (R diagonal within the reading).
+    S_seq : numpy.ndarray, shape (>= m,)
+        Filled with ``S_i``.
+    m : int
+        Number of components.
+
+    Returns
+    -------
+    float
+        The joint NIS ``sum nu_i^2 / S_i = nu^T (H P H^T + R)^-1 nu``; NaN when an ``S_i`` is not
+        positive and finite or an innovation is not finite (nothing can be applied).
+    """
+    if H_rows.shape[1] == N_STATES:
+        return _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, N_STATES)  # loops unrolled
+    return _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, H_rows.shape[1])
+
+
+@jit
+def _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, n):
+    """:func:`decorrelate` over ``n`` states."""
+    nis = 0.0
+    for i in range(m):
+        for j in range(i):
+            # f = (H_i ph_j) / S_j
+            h_ph = 0.0
+            for k in range(n):
+                h_ph += H_rows[i, k] * ph_rows[j, k]
+            f = h_ph / S_seq[j]
+            for k in range(n):
+                ph_rows[i, k] -= f * ph_rows[j, k]
+            innovations[i] -= f * innovations[j]
+        # S_i = H_i ph_i + R_i
+        hph = 0.0
+        for k in range(n):
+            hph += H_rows[i, k] * ph_rows[i, k]
+        S = hph + r_vars[i]
+        nu = innovations[i]
+        if not (S > 0.0 and math.isfinite(S) and math.isfinite(nu)):
+            return np.nan
+        S_seq[i] = S
+        # joint NIS = sum of sequential nu_i^2 / S_i
+        nis += nu * nu / S
+    return nis
+
+
+@jit
+def apply_components(x, P, ph_rows, innovations, S_seq, m):
+    """Apply the ``m`` components :func:`decorrelate` prepared, in place (SPEC 11.2, short form
+    with exact symmetry)::
+
+        K_i = ph_i / S_i ;  x += sum_i K_i nu_i ;  P -= sum_i ph_i ph_i^T / S_i
+
+    The components are applied one after the other; P stays exactly symmetric (the replay loop
+    checks that its diagonal stays positive; the short form equals the Joseph form for the
+    optimal gain). Pitch, roll and yaw are wrapped afterwards.
 
     Parameters
     ----------
     x : numpy.ndarray, shape (n,)
-        State; pitch, roll and yaw are wrapped after the update.
     P : numpy.ndarray, shape (n, n)
-    H : numpy.ndarray, shape (n,)
-        Measurement Jacobian row at ``x``.
-    innovation : float
-        ``z - h(x)``, already wrapped for angular measurements.
-    r_var : float
-        Measurement variance R (> 0).
-    ph : numpy.ndarray, shape (n,)
-        Work buffer; holds ``P H^T`` of the prior afterwards.
+    ph_rows, innovations, S_seq : numpy.ndarray
+        As :func:`decorrelate` left them.
+    m : int
     """
-    # S = H P H^T + R
-    S = project(P, H, ph) + r_var
-    if S > 0.0 and math.isfinite(S):  # else nothing is applied: the caller sees S and rejects the reading
-        apply_update(x, P, ph, innovation, S)
-    return S
-
-
-@jit
-def apply_update(x, P, ph, innovation, S):
-    """The update of :func:`scalar_update` once ``ph = P H^T`` and ``S`` are known (in place)."""
     if x.shape[0] == N_STATES:
-        _apply_update(x, P, ph, innovation, S, N_STATES)  # a constant: the 8-state filter's loops unrolled
+        _apply_components(x, P, ph_rows, innovations, S_seq, m, N_STATES)  # loops unrolled
     else:
-        _apply_update(x, P, ph, innovation, S, x.shape[0])
+        _apply_components(x, P, ph_rows, innovations, S_seq, m, x.shape[0])
 
 
 @jit
-def _apply_update(x, P, ph, innovation, S, n):
-    """:func:`apply_update` over ``n`` states."""
-    # x += K nu,  K = P H^T / S
-    gain = innovation / S
-    for i in range(n):
-        x[i] += ph[i] * gain
+def _apply_components(x, P, ph_rows, innovations, S_seq, m, n):
+    """:func:`apply_components` over ``n`` states."""
+    for j in range(m):
+        # x += K_j nu_j,  K_j = ph_j / S_j
+        gain = innovations[j] / S_seq[j]
+        for i in range(n):
+            x[i] += ph_rows[j, i] * gain
     x[PITCH] = wrap_scalar(x[PITCH])
     x[ROLL] = wrap_scalar(x[ROLL])
     x[YAW] = wrap_scalar(x[YAW])
-    # P -= (P H^T)(P H^T)^T / S, on the upper triangle, mirrored (P stays exactly symmetric)
-    inv_S = 1.0 / S
-    for i in range(n):
-        k_i = ph[i] * inv_S
-        for c in range(i, n):
-            value = P[i, c] - k_i * ph[c]
-            P[i, c] = value
-            P[c, i] = value
+    # P -= ph_j ph_j^T / S_j for each j, entry by entry as (ph_i ph_c) / S: the product is the
+    # same both ways round, so P stays exactly symmetric, and the rows are contiguous
+    for j in range(m):
+        inv_S = 1.0 / S_seq[j]
+        for i in range(n):
+            ph_i = ph_rows[j, i]
+            for c in range(n):
+                P[i, c] -= (ph_i * ph_rows[j, c]) * inv_S
 
 
 @jit
-def copy_estimate(x, P, x_to, P_to):
-    """``x_to, P_to <- x, P`` element by element (a slice assignment would need numba's
-    reference counting, which the replay loop is compiled without: :func:`~kalnav_cli.core.jit.jit_loop`)."""
-    if x.shape[0] == N_STATES:
-        _copy_estimate(x, P, x_to, P_to, N_STATES)  # a constant: the 8-state filter's loops unrolled
-    else:
-        _copy_estimate(x, P, x_to, P_to, x.shape[0])
+def sequential_update(x, P, H_rows, innovations, r_vars, m, ph_rows, S_seq):
+    """Apply the ``m`` components of one reading in place, ungated (:func:`project`,
+    :func:`decorrelate`, :func:`apply_components`); nothing is applied when the NIS is NaN.
 
-
-@jit
-def _copy_estimate(x, P, x_to, P_to, n):
-    """:func:`copy_estimate` of ``n`` states."""
-    for i in range(n):
-        x_to[i] = x[i]
-        for j in range(n):
-            P_to[i, j] = P[i, j]
+    ``H_rows`` (m, n) holds the Jacobian rows at ``x``, ``innovations`` the ``z_i - h_i(x)``
+    (overwritten), ``r_vars`` the variances; ``ph_rows`` and ``S_seq`` are work space. Returns
+    the joint NIS.
+    """
+    for i in range(m):
+        project(P, H_rows[i], ph_rows[i])
+    nis = decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m)
+    if not math.isnan(nis):
+        apply_components(x, P, ph_rows, innovations, S_seq, m)
+    return nis
 
 
 @jit

@@ -26,7 +26,7 @@ import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
 from kalnav_cli.core.ekf import (
-    apply_update, clamp_pitch, copy_estimate, covariance_is_valid, predict_with, predict_work, project, scalar_update,
+    apply_components, clamp_pitch, covariance_is_valid, decorrelate, predict_with, predict_work, project,
 )
 from kalnav_cli.core.correlation import BLOCK_WIDTH, propagate_blocks
 from kalnav_cli.core.jit import jit, jit_cold, jit_loop
@@ -36,6 +36,7 @@ from kalnav_cli.core.state import N_STATES, PITCH
 from kalnav_cli.core.zupt import zero_velocity_update
 from kalnav_cli.models.augment import measure_reading, no_augmentation
 from kalnav_cli.models.dispatch import measure, usable
+from kalnav_cli.models.registry import MAX_FIELDS
 from kalnav_cli.replay import records
 from kalnav_cli.replay.policy import (
     CONTROL_TAU_S, FAIL_CONSECUTIVE, FAIL_FRACTION, FAIL_MIN_GATED_S, FAIL_ON, FAIL_PROBATION_S, FAIL_WINDOW,
@@ -276,7 +277,7 @@ def replay_events(
     so it allocates nothing and copies arrays element by element.
     """
     t0 = clock[_T0]
-    work, lin, H, ph, x_w, P_w, x_ref, comps, nu_prior, s_prior = scratch
+    work, lin, H_rows, ph_rows, x_ref, comps, nu_prior, s_prior, r_var, nu_seq, s_seq = scratch
     linearised = ref_t.shape[0] > 0
     zupt_on = options[ZUPT_ON] > 0.0
     fail_on = options[FAIL_ON] > 0.0
@@ -330,7 +331,8 @@ def replay_events(
             elif zupt_vote(zupt, speed, sensor_zupt_speed[s], t_e, s, e, options[ZUPT_DWELL_S], rec_i, rec_f, carry,
                            _N_REC) == ZUPT_ENTERED:
                 bx, by, bz = x[0], x[1], x[2]
-                zero_velocity_update(x, P, options[ZUPT_VAR_V], options[ZUPT_VAR_WZ], H, ph)
+                zero_velocity_update(x, P, options[ZUPT_VAR_V], options[ZUPT_VAR_WZ], H_rows, ph_rows, nu_seq, r_var,
+                                     s_seq)
                 _updated(x, bx, by, bz, t_e, tau_s, limit, carry, clock)
                 if not covariance_is_valid(P):
                     carry[_STATUS] = records.STATUS_COVARIANCE_INVALID
@@ -380,19 +382,22 @@ def replay_events(
             led_comp[row] = c
             led_reason[row] = reason
             if reason == 0:
+                H_c = H_rows[n_valid]
                 if linearised:
-                    h = _measure_about_reference(code, c, x, x_ref, params, H, sensor_angle[s, c])
+                    h = _measure_about_reference(code, c, x, x_ref, params, H_c, sensor_angle[s, c])
                 else:
-                    h = measure_reading(code, c, x, params, sensor_aug, s, H)
+                    h = measure_reading(code, c, x, params, sensor_aug, s, H_c)
                 nu = z_c - h
                 if sensor_angle[s, c]:
                     nu = wrap_scalar(nu)
-                s_c = project(P, H, ph) + event_sigma[e, c] ** 2
+                r_var[n_valid] = event_sigma[e, c] ** 2
+                s_c = project(P, H_c, ph_rows[n_valid]) + r_var[n_valid]
                 led_pred[row] = h
                 led_innov[row] = nu
                 led_sigma[row] = math.sqrt(max(s_c, 0.0))
                 comps[n_valid] = c
                 nu_prior[n_valid] = nu
+                nu_seq[n_valid] = nu
                 s_prior[n_valid] = s_c
                 n_valid += 1
             else:
@@ -401,40 +406,14 @@ def replay_events(
         if n_valid == 0:
             continue
 
-        nis = 0.0
-        valid = True
+        # The components in sequence, linearised once at the prior: the joint update of the
+        # reading (SPEC 11.1), gated as a whole on its joint NIS before any of it is applied.
+        nis = decorrelate(H_rows, ph_rows, nu_seq, r_var, s_seq, n_valid)
+        valid = not math.isnan(nis)
+        accepted = valid and nis <= sensor_gate[s, n_valid]
         bx, by, bz = x[0], x[1], x[2]
-        if n_valid == 1:
-            # One component: its prior innovation is the sequential one, so the reading is gated
-            # before it is applied, with the P H^T already formed (``ph``, for the last measure).
-            nu = nu_prior[0]
-            S = s_prior[0]
-            valid = S > 0.0 and math.isfinite(S) and math.isfinite(nu)
-            nis = nu * nu / S if valid else np.nan
-            accepted = valid and nis <= sensor_gate[s, 1]
-            if accepted and not failed:
-                apply_update(x, P, ph, nu, S)
-        else:
-            # Sequential scalar updates on a working copy; the reading is kept or gated as a whole.
-            copy_estimate(x, P, x_w, P_w)
-            for i in range(n_valid):
-                c = comps[i]
-                if linearised:
-                    h = _measure_about_reference(code, c, x_w, x_ref, params, H, sensor_angle[s, c])
-                else:
-                    h = measure_reading(code, c, x_w, params, sensor_aug, s, H)
-                nu = event_z[e, c] - h
-                if sensor_angle[s, c]:
-                    nu = wrap_scalar(nu)
-                S = scalar_update(x_w, P_w, H, nu, event_sigma[e, c] ** 2, ph)
-                if not (S > 0.0 and math.isfinite(S) and math.isfinite(nu)):
-                    valid = False
-                    break
-                # joint NIS = sum of sequential nu_i^2 / S_i
-                nis += nu * nu / S
-            accepted = valid and nis <= sensor_gate[s, n_valid]
-            if accepted and not failed:
-                copy_estimate(x_w, P_w, x, P)
+        if accepted and not failed:
+            apply_components(x, P, ph_rows, nu_seq, s_seq, n_valid)
         if accepted and not failed and (tau_s > 0.0 or abs(x[PITCH]) > limit):
             _updated(x, bx, by, bz, t_e, tau_s, limit, carry, clock)
         gate = sensor_gate[s, n_valid]
@@ -631,14 +610,17 @@ def run_filter(
 
 def loop_scratch(n_states=N_STATES):
     """The scratch buffers of :func:`replay_events` for a filter of ``n_states`` states, made
-    once per run: ``(work, lin, H, ph, x_w, P_w, x_ref, comps, nu_prior, s_prior)`` = the
-    prediction's (:func:`~kalnav_cli.core.ekf.predict_work`) and the linearised prediction's
-    (:func:`~kalnav_cli.core.linearised.linearised_work`) work space, a Jacobian row and
-    ``P H^T`` (n), the working copy of the estimate of a multi-component reading (n and
-    (n, n)), the reference at a reading (8), and the valid components of a reading with their
-    prior innovations and variances (3 each)."""
-    return (predict_work(), linearised_work(), np.empty(n_states), np.empty(n_states), np.empty(n_states),
-            np.empty((n_states, n_states)), np.empty(N_STATES), np.empty(3, dtype=np.int64), np.empty(3), np.empty(3))
+    once per run: ``(work, lin, H_rows, ph_rows, x_ref, comps, nu_prior, s_prior, r_var, nu_seq,
+    s_seq)`` = the prediction's (:func:`~kalnav_cli.core.ekf.predict_work`) and the linearised
+    prediction's (:func:`~kalnav_cli.core.linearised.linearised_work`) work space, the Jacobian
+    rows and ``P H^T`` of a reading's components ((MAX_FIELDS, n) each), the reference at a
+    reading (8), and per valid component of a reading (MAX_FIELDS each): its component, its
+    prior innovation and variance, its R, and its sequential innovation and variance
+    (:func:`~kalnav_cli.core.ekf.decorrelate`)."""
+    rows = (MAX_FIELDS, n_states)
+    return (predict_work(), linearised_work(), np.empty(rows), np.empty(rows), np.empty(N_STATES),
+            np.empty(MAX_FIELDS, dtype=np.int64), np.empty(MAX_FIELDS), np.empty(MAX_FIELDS), np.empty(MAX_FIELDS),
+            np.empty(MAX_FIELDS), np.empty(MAX_FIELDS))
 
 
 def _augmentation_arrays(augmentation, n_sensors, n_states, reference):

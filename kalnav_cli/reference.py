@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from kalnav_cli.core.kinematics import TRANSITION_NAMES, propagate_exact
-from kalnav_cli.core.rotation import rotation_nav_body
+from kalnav_cli.core.rotation import attitude_memo, attitude_trig, rotation_nav_body
 from kalnav_cli.core.state import N_STATES, PITCH, ROLL, STATE_NAMES, YAW
 from kalnav_cli.errors import KalnavError, LogFormatError
 from kalnav_cli.io import file_sha256, read_table
@@ -186,5 +186,6 @@ def covering_track(t, x, t_first, t_last, name):
     if short <= 0.0:
         return t, x
     last = x[-1].copy()
-    propagate_exact(last, short, rotation_nav_body(last[PITCH], last[ROLL], last[YAW]))
+    propagate_exact(last, short, rotation_nav_body(last[PITCH], last[ROLL], last[YAW]),
+                    attitude_trig(last[PITCH], last[ROLL], last[YAW]), attitude_memo())
     return np.append(t, t_last), np.vstack([x, last.reshape(1, N_STATES)])

@@ -12,7 +12,9 @@ from kalnav_cli.core.ekf import predict_work
 from kalnav_cli.core.ekf import predict as predict_in_place
 from kalnav_cli.core.kinematics import F_NONZEROS, propagate_exact, state_derivative, system_jacobian
 from kalnav_cli.core.process_noise import body_noise_density, discrete_process_noise, noise_input_matrix
-from kalnav_cli.core.rotation import euler_from_rotation, euler_rate_matrix, rotation_nav_body
+from kalnav_cli.core.rotation import (
+    attitude_memo, attitude_trig, euler_from_rotation, euler_rate_matrix, rotation_nav_body,
+)
 from kalnav_cli.core.state import IS_ANGLE, PITCH, ROLL, V, WZ, X, Y, YAW
 
 
@@ -88,7 +90,8 @@ def test_exact_arc_matches_fine_ode(dt, wz):
     sol = solve_ivp(lambda t, y: state_derivative(y), (0, dt), x0, method="DOP853", rtol=1e-12, atol=1e-12)
     expected = sol.y[:, -1]
     got = x0.copy()
-    propagate_exact(got, dt, rotation_nav_body(x0[PITCH], x0[ROLL], x0[YAW]))
+    propagate_exact(got, dt, rotation_nav_body(x0[PITCH], x0[ROLL], x0[YAW]), attitude_trig(x0[PITCH], x0[ROLL], x0[YAW]),
+                    attitude_memo())
     diff = np.where(IS_ANGLE, wrap(got - expected), got - expected)
     assert np.abs(diff).max() < 1e-9
 
@@ -97,7 +100,7 @@ def test_exact_arc_beats_euler_on_a_turn():
     """SPEC 3.4: V = 8 m/s, beta = 0.35 rad/s; Euler is off by ~1.2 m after 1 s."""
     x0 = np.array([0, 0, 0, 8.0, 0, 0, 0, 0.35])
     exact = x0.copy()
-    propagate_exact(exact, 1.0, rotation_nav_body(0.0, 0.0, 0.0))
+    propagate_exact(exact, 1.0, rotation_nav_body(0.0, 0.0, 0.0), attitude_trig(0.0, 0.0, 0.0), attitude_memo())
     euler = x0 + state_derivative(x0) * 1.0
     sol = solve_ivp(lambda t, y: state_derivative(y), (0, 1.0), x0, rtol=1e-12, atol=1e-12).y[:, -1]
     assert np.hypot(*(exact[X:Y + 1] - sol[X:Y + 1])) < 1e-8

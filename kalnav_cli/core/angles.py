@@ -33,3 +33,42 @@ def wrap_scalar(angle_rad):
     if -math.pi <= angle_rad < math.pi:
         return angle_rad  # already in range: the common case, without a float modulo
     return (angle_rad + math.pi) % TWO_PI - math.pi
+
+
+#: Largest |angle| (rad) of the series below: their first dropped terms are below 1e-24 of the
+#: result there, far under double-precision rounding.
+SERIES_LIMIT_RAD = 1e-2
+
+# Taylor coefficients: sin d = d + d^3 (S3 + d^2 (S5 + ...)), cos d = 1 + d^2 (C2 + d^2 (C4 + ...)),
+# atan t = t + t^3 (A3 + t^2 (A5 + ...))
+S3, S5, S7, S9 = -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0
+C2, C4, C6, C8, C10 = -0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0
+A3, A5, A7, A9, A11 = -1.0 / 3.0, 1.0 / 5.0, -1.0 / 7.0, 1.0 / 9.0, -1.0 / 11.0
+
+
+@jit
+def sin_cos_small(d):
+    """``(sin d, cos d)`` of a small angle, ``|d| <= SERIES_LIMIT_RAD``, by their Taylor series
+    (to d^9 and d^10): no libm call in the replay loop's hot path."""
+    d2 = d * d
+    # sin d = d - d^3/3! + d^5/5! - d^7/7! + d^9/9!
+    s = d + d * d2 * (S3 + d2 * (S5 + d2 * (S7 + d2 * S9)))
+    # cos d = 1 - d^2/2! + d^4/4! - d^6/6! + d^8/8! - d^10/10!
+    c = 1.0 + d2 * (C2 + d2 * (C4 + d2 * (C6 + d2 * (C8 + d2 * C10))))
+    return s, c
+
+
+@jit
+def sin_cos(a):
+    """``(sin a, cos a)``: :func:`sin_cos_small` within ``SERIES_LIMIT_RAD``, libm beyond."""
+    if abs(a) <= SERIES_LIMIT_RAD:
+        return sin_cos_small(a)
+    return math.sin(a), math.cos(a)
+
+
+@jit
+def atan_small(t):
+    """``atan t`` of ``|t| <= SERIES_LIMIT_RAD`` by its series (to t^11)."""
+    t2 = t * t
+    # atan t = t - t^3/3 + t^5/5 - t^7/7 + t^9/9 - t^11/11
+    return t + t * t2 * (A3 + t2 * (A5 + t2 * (A7 + t2 * (A9 + t2 * A11))))

@@ -14,15 +14,16 @@ from kalnav_cli.core.kinematics import (
     TRANSITION_JACOBIAN, TRANSITION_SEED, drop_coupling_partials, fill_system_jacobian, propagate_exact,
 )
 from kalnav_cli.core.process_noise import add_process_noise
-from kalnav_cli.core.rotation import attitude_trig, fill_euler_rate_matrix, fill_rotation_nav_body
+from kalnav_cli.core.rotation import attitude_memo, attitude_trig_near, fill_euler_rate_matrix, fill_rotation_nav_body
 from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
 
 
 @jit
 def predict_work():
     """Scratch space of :func:`predict`: F ((8, 8), zero outside its non-zero pattern), R_b2n and
-    Omega ((3, 3) each)."""
-    return np.zeros((N_STATES, N_STATES)), np.empty((3, 3)), np.empty((3, 3))
+    Omega ((3, 3) each), and the attitude memo of the last prediction
+    (:func:`~kalnav_cli.core.rotation.attitude_trig_near`)."""
+    return np.zeros((N_STATES, N_STATES)), np.empty((3, 3)), np.empty((3, 3)), attitude_memo()
 
 
 @jit
@@ -95,8 +96,8 @@ def predict_with(x, P, dt, q_body, work, transition):
     (``Phi = I + F dt``) or :data:`TRANSITION_SEED` (the seed's ``A(x)`` of 6.3.3, SPEC 3.4 / E2:
     :func:`~kalnav_cli.core.kinematics.drop_coupling_partials`). The state moves along the
     exact arc either way."""
-    propagate_covariance(x, P, dt, q_body, work, transition)
-    propagate_exact(x, dt, work[1])
+    trig = propagate_covariance(x, P, dt, q_body, work, transition)
+    propagate_exact(x, dt, work[1], trig, work[3])
 
 
 @jit
@@ -108,7 +109,8 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
     ``Phi P Phi^T`` is formed as two in-place passes over the 16 possible non-zeros of F
     (:data:`~kalnav_cli.core.kinematics.F_NONZEROS`, :func:`_phi_times`): ``P <- Phi P``, then
     the upper triangle of ``P <- P Phi^T``, mirrored, so P stays exactly symmetric.
-    Afterwards ``work`` holds that F (not ``F dt``), ``R_b2n`` and Omega at ``x_lin``.
+    Afterwards ``work`` holds that F (not ``F dt``), ``R_b2n`` and Omega at ``x_lin``; returns
+    the :func:`~kalnav_cli.core.rotation.attitude_trig` of ``x_lin`` they were made of.
 
     Parameters
     ----------
@@ -124,8 +126,8 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
     transition : int
         :data:`TRANSITION_JACOBIAN` or :data:`TRANSITION_SEED`.
     """
-    F, R, Om = work
-    trig = attitude_trig(x_lin[PITCH], x_lin[ROLL], x_lin[YAW])
+    F, R, Om, memo = work
+    trig = attitude_trig_near(x_lin[PITCH], x_lin[ROLL], x_lin[YAW], memo)
     fill_system_jacobian(x_lin[V], x_lin[WZ], trig, F)
     if transition == TRANSITION_SEED:
         drop_coupling_partials(F)
@@ -139,6 +141,7 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
     else:
         _phi_p_phi_t(F, P, dt, P.shape[0])
     add_process_noise(P, R, Om, q_body, dt)
+    return trig
 
 
 @jit

@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 
-from kalnav_cli.core.angles import wrap_scalar
+from kalnav_cli.core.angles import sin_cos
 from kalnav_cli.core.jit import jit
-from kalnav_cli.core.rotation import attitude_trig, euler_from_entries
+from kalnav_cli.core.rotation import attitude_trig, euler_after_turn
 from kalnav_cli.core.state import N_STATES, PITCH, ROLL, V, WZ, X, Y, YAW, Z
 
 #: Below this turn angle (rad) over a step, the arc uses its Taylor series (SPEC 3.4).
@@ -130,7 +130,7 @@ def drop_coupling_partials(F):
 
 
 @jit
-def propagate_exact(x, dt, R_nav_body):
+def propagate_exact(x, dt, R_nav_body, trig, memo):
     """Propagate the state in place over ``dt`` along the exact circular arc about body z (SPEC 3.4).
 
     With ``a = wz dt`` and body displacement per unit speed
@@ -146,12 +146,17 @@ def propagate_exact(x, dt, R_nav_body):
         Step in seconds (>= 0).
     R_nav_body : numpy.ndarray, shape (3, 3)
         ``R_b2n`` at ``x`` (:func:`~kalnav_cli.core.rotation.rotation_nav_body`).
+    trig : tuple of 6 float
+        :func:`~kalnav_cli.core.rotation.attitude_trig` of ``x``, which ``R_nav_body`` is made of.
+    memo : numpy.ndarray, shape (MEMO_SIZE,)
+        Attitude memo (:func:`~kalnav_cli.core.rotation.attitude_memo`): gets the new attitude
+        (:func:`~kalnav_cli.core.rotation.euler_after_turn`).
     """
     R = R_nav_body
     v, wz = x[V], x[WZ]
     turn = wz * dt
     if abs(turn) > SMALL_TURN_RAD:
-        c, s = math.cos(turn), math.sin(turn)
+        s, c = sin_cos(turn)
         u_right = (c - 1.0) / wz
         u_forward = s / wz
     else:
@@ -167,7 +172,4 @@ def propagate_exact(x, dt, R_nav_body):
     r21 = -s * R[2, 0] + c * R[2, 1]
     r01 = -s * R[0, 0] + c * R[0, 1]
     r11 = -s * R[1, 0] + c * R[1, 1]
-    pitch, roll, yaw = euler_from_entries(r20, r21, R[2, 2], r01, r11)
-    x[PITCH] = pitch
-    x[ROLL] = wrap_scalar(roll)
-    x[YAW] = wrap_scalar(yaw)
+    x[PITCH], x[ROLL], x[YAW] = euler_after_turn(r20, r21, R[2, 2], r01, r11, x[PITCH], x[ROLL], x[YAW], trig, memo)

@@ -9,7 +9,12 @@ import math
 
 import numpy as np
 
+from kalnav_cli.core.angles import SERIES_LIMIT_RAD, atan_small, sin_cos_small, wrap_scalar
 from kalnav_cli.core.jit import jit
+
+#: Size of an attitude memo (:func:`attitude_trig_near`): pitch, roll, yaw, then their
+#: :func:`attitude_trig`; NaN angles when it holds nothing.
+MEMO_SIZE = 9
 
 
 @jit
@@ -33,6 +38,50 @@ def attitude_trig(pitch, roll, yaw):
     The replay loop computes them once per step and hands them to every matrix of the step.
     """
     return math.cos(pitch), math.sin(pitch), math.cos(roll), math.sin(roll), math.cos(yaw), math.sin(yaw)
+
+
+@jit
+def attitude_memo():
+    """An empty attitude memo, shape (MEMO_SIZE,)."""
+    return np.full(MEMO_SIZE, np.nan)
+
+
+@jit
+def remember_attitude(memo, pitch, roll, yaw, trig):
+    """Keep the attitude ``(pitch, roll, yaw)`` and its :func:`attitude_trig` in ``memo``."""
+    memo[0], memo[1], memo[2] = pitch, roll, yaw
+    memo[3], memo[4], memo[5], memo[6], memo[7], memo[8] = trig
+
+
+@jit
+def attitude_trig_near(pitch, roll, yaw, memo):
+    """:func:`attitude_trig`, by angle addition from the attitude in ``memo`` when each angle is
+    within ``SERIES_LIMIT_RAD`` of it, else from libm (and then kept in ``memo``).
+
+    The replay loop's predictions start where the last one ended (kept by
+    :func:`euler_after_turn`), moved by the updates in between: the common case needs no libm
+    call. With ``d`` the angle's distance from the memo's::
+
+        cos(a + d) = cos a cos d - sin a sin d,  sin(a + d) = sin a cos d + cos a sin d
+    """
+    d_pitch = pitch - memo[0]
+    d_roll = roll - memo[1]
+    d_yaw = yaw - memo[2]
+    if abs(d_pitch) <= SERIES_LIMIT_RAD and abs(d_roll) <= SERIES_LIMIT_RAD and abs(d_yaw) <= SERIES_LIMIT_RAD:
+        cth, sth = _turned(memo[3], memo[4], d_pitch)
+        cph, sph = _turned(memo[5], memo[6], d_roll)
+        cps, sps = _turned(memo[7], memo[8], d_yaw)
+        return cth, sth, cph, sph, cps, sps
+    trig = attitude_trig(pitch, roll, yaw)
+    remember_attitude(memo, pitch, roll, yaw, trig)
+    return trig
+
+
+@jit
+def _turned(c, s, d):
+    """``(cos(a + d), sin(a + d))`` from ``c = cos a``, ``s = sin a`` and a small ``d``."""
+    sin_d, cos_d = sin_cos_small(d)
+    return c * cos_d - s * sin_d, s * cos_d + c * sin_d
 
 
 @jit
@@ -62,6 +111,49 @@ def euler_from_entries(r20, r21, r22, r01, r11):
     roll = math.atan2(-r20, r22)
     yaw = math.atan2(-r01, r11)
     return pitch, roll, yaw
+
+
+@jit
+def euler_after_turn(r20, r21, r22, r01, r11, pitch, roll, yaw, trig, memo):
+    """(pitch, roll, yaw) of a rotation a small turn away from the attitude ``(pitch, roll,
+    yaw)``, whose :func:`attitude_trig` is ``trig``, from the five entries of its ``R_b2n``: the
+    angles of :func:`euler_from_entries` (roll and yaw wrapped), found without libm.
+
+    The cosines and sines of the new angles follow from the entries
+    (``R = Rz(psi) Rx(theta) Ry(phi)``, SPEC 1.2), each pair scaled to unit length (else its
+    rounding would build up over the chain of predictions through the memo)::
+
+        (cth, sth) ~ (sqrt(R[0,1]^2 + R[1,1]^2), R[2,1]),  (cps, sps) ~ (R[1,1], -R[0,1]),
+        (cph, sph) ~ (R[2,2], -R[2,0])
+
+    and each angle moves by ``atan((s1 c0 - c1 s0) / (c1 c0 + s1 s0))``, its series when that is
+    within ``SERIES_LIMIT_RAD`` for all three; the new attitude and its trig go into ``memo``
+    (:func:`attitude_trig_near`). Larger turns (or a pitch at +-90 deg) take
+    :func:`euler_from_entries` and empty the memo.
+    """
+    # each pair scaled to unit length, so that rounding cannot build up in the memo
+    cth_r = math.sqrt(r01 * r01 + r11 * r11)
+    inv_pitch = 1.0 / math.sqrt(cth_r * cth_r + r21 * r21)
+    cth_new, sth_new = cth_r * inv_pitch, r21 * inv_pitch
+    inv_yaw = 1.0 / cth_r
+    sps_new, cps_new = -r01 * inv_yaw, r11 * inv_yaw
+    inv_roll = 1.0 / math.sqrt(r20 * r20 + r22 * r22)
+    sph_new, cph_new = -r20 * inv_roll, r22 * inv_roll
+    cth, sth, cph, sph, cps, sps = trig
+    # sin and cos of (new - old), each angle
+    num_pitch, den_pitch = sth_new * cth - cth_new * sth, cth_new * cth + sth_new * sth
+    num_roll, den_roll = sph_new * cph - cph_new * sph, cph_new * cph + sph_new * sph
+    num_yaw, den_yaw = sps_new * cps - cps_new * sps, cps_new * cps + sps_new * sps
+    if (abs(num_pitch) <= SERIES_LIMIT_RAD * den_pitch and abs(num_roll) <= SERIES_LIMIT_RAD * den_roll
+            and abs(num_yaw) <= SERIES_LIMIT_RAD * den_yaw):
+        pitch_new = pitch + atan_small(num_pitch / den_pitch)
+        roll_new = wrap_scalar(roll + atan_small(num_roll / den_roll))
+        yaw_new = wrap_scalar(yaw + atan_small(num_yaw / den_yaw))
+        remember_attitude(memo, pitch_new, roll_new, yaw_new, (cth_new, sth_new, cph_new, sph_new, cps_new, sps_new))
+        return pitch_new, roll_new, yaw_new
+    memo[0] = np.nan
+    pitch_new, roll_new, yaw_new = euler_from_entries(r20, r21, r22, r01, r11)
+    return pitch_new, wrap_scalar(roll_new), wrap_scalar(yaw_new)
 
 
 @jit

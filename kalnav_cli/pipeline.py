@@ -22,7 +22,7 @@ from kalnav_cli.alterations import NO_ALTERATIONS, add_noise, apply_alterations
 from kalnav_cli.augmentation import Augmentation, build_augmentation
 from kalnav_cli.config import Config, load_config
 from kalnav_cli.core.chi2 import chi2_quantile
-from kalnav_cli.core.process_noise import body_noise_density
+from kalnav_cli.core.process_noise import body_noise_density, yaw_acceleration_density
 from kalnav_cli.coded import Coded
 from kalnav_cli.coded import concatenate as coded_concatenate
 from kalnav_cli.core.state import STATE_NAMES, X, Z, covariance_column, covariance_pairs
@@ -146,6 +146,13 @@ def process_noise_density(config: Config) -> np.ndarray:
         pn.tau_s,
         pn.sigma_step_s,
     )
+
+
+def rate_gap_density(config: Config) -> float:
+    """The yaw-acceleration spectral density of a gap in the yaw rate's readings (rad^2/s^3),
+    from ``process_noise.rate_gap_alpha_degps2`` at the cycle ``sigma_step_s``."""
+    pn = config.process_noise
+    return yaw_acceleration_density(math.radians(pn.rate_gap_alpha_degps2), pn.sigma_step_s)
 
 
 def measurements(values, sigmas, sensors: SensorTable, sensor_of_row):
@@ -281,7 +288,8 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
     zupt, failure = config.filter.zupt, config.filter.failure
     options = loop_options(dataclasses.asdict(zupt) if zupt.enabled else None,
                            dataclasses.asdict(failure) if failure.enabled else None,
-                           config.filter.control_tau_s, config.filter.pitch_limit_deg)
+                           config.filter.control_tau_s, config.filter.pitch_limit_deg,
+                           config.process_noise.rate_gap_s, rate_gap_density(config))
     zupt_speed = [config.sensors[name].params.get("zupt_speed_mps", np.nan) for name in sensors.names]
     augmentation = build_augmentation(config.sensors, sensors.names)
     if augmentation.states and config.filter.mode == "lkf":

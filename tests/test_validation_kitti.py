@@ -92,43 +92,40 @@ def test_the_late_first_fix_is_moved_back_to_the_start(folder):
     assert np.hypot(states["x"]["value"], states["y"]["value"]) < 2 * states["x"]["sigma"]
 
 
-@pytest.mark.parametrize("drive", [
-    "0033",
-    pytest.param("0027", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 6.24 m (7.50 m with the interpolated rows' vf and wu kept): the heading enters the "
-        "outage 1.4 deg off. Three of the interpolated runs (now unusable, no gyro reading for 1.5 s) "
-        "fall in sharp turns (219, 279, 308 s: 30-40 deg/s); the filter holds the last rate, comes out "
-        "5-13 deg short with a yaw sigma of 2-3 deg (alpha = 10 deg/s^2), and the 1 Hz fixes take "
-        "10-20 s to pull the heading back"))),
-    "0028",
-])
+@pytest.mark.parametrize("drive", ["0033", "0027", "0028"])
 def test_max_error_in_the_60_s_outage(folder, drive):
-    # measured 3.45 m (0033), 0.98 m (0028)
+    # measured 3.44 m (0033), 2.86 m (0027: 6.24 m without process_noise.rate_gap_s, the yaw 5-13 deg
+    # off after the interpolated runs in turns), 0.97 m (0028)
     assert scored(folder, drive)["outage"]["max_m"] <= OUTAGE_MAX_M[drive]
 
 
 @pytest.mark.parametrize("drive", [
     pytest.param("0033", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 1.28 m: the start (first fix at t0, 10 s to settle) and the minutes after the outage"))),
+        "measured 1.27 m: the start (first fix at t0, 2.4 m mean error over the first 5 s), the "
+        "recovery after the outage (3-5 m, 5-8 s) and stretches of 1.3-1.5 m (35-55 s) that 1 Hz "
+        "fixes of 2 m leave"))),
     pytest.param("0027", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 1.46 m (3.46 m before the unusable rows and the start moved back to t0): the "
-        "heading 5-13 deg off after the interpolated runs in turns at 219 and 279 s (errors to 6 m "
-        "for 10-20 s) and the start (4.8 m off, the first fix's noise)"))),
+        "measured 1.13 m (1.46 m before process_noise.rate_gap_s and the lateral weight): the start "
+        "(4.8 m off, the first fix's noise), the recovery after the outage and the runs after the "
+        "interpolated gaps in turns (errors to 3-5 m for a few s)"))),
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 2.60 m: from 89.9 to 100.4 s the OXTS moves the car 27 m sideways (vl down to "
-        "-2.9 m/s with wu = 0: its own position correction), which vf and wu cannot follow"))),
+        "measured 2.56 m: from 89.9 to 100.4 s the OXTS moves the car 27 m sideways (vl down to "
+        "-2.9 m/s with wu = 0 and no lateral acceleration: its own correction), which vf and wu cannot "
+        "follow (errors to 19 m until 115 s); without 89.9-115 s it would be 1.41 m: along-track "
+        "offsets of 2-3 m for 30 s where the OXTS is in posmode 4 at 0.7-1 m accuracy"))),
 ])
 def test_rms_error_outside_the_outage(folder, drive):
     assert scored(folder, drive)["outside_rms_m"] <= OUTSIDE_RMS_M
 
 
 @pytest.mark.parametrize("drive", [
-    "0033",  # measured 0.905
-    pytest.param("0027", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 0.820 (0.579 with the interpolated vf and wu kept): the 10-20 s after the interpolated "
-        "runs in turns (219, 279, 308 s), the heading off by more than its sigma, and the outage (0.84 in it)"))),
+    "0033",  # measured 0.946 (0.905 with Kelly's lateral weight 0.1)
+    "0027",  # measured 0.944 (0.820 before process_noise.rate_gap_s, 0.880 with it and the lateral weight 0.1)
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 0.627: the OXTS's 27 m sideways move at 90-100 s and the 20 s after it"))),
+        "measured 0.686: the OXTS's 27 m sideways move at 90-100 s and the 15 s after it, and along-track "
+        "offsets of 1.5-3 m (120-190, 300-350, 430-470 s) against a position sigma of 0.5-0.8 m where "
+        "the OXTS is in posmode 4 (0.5-1 m accuracy) and its position moves along track apart from vf "
+        "(0.21 m RMS in 1 s, against 0.07-0.08 m on 0033 and 0027)"))),
 ])
 def test_coverage_of_the_95_percent_ellipse(folder, drive):
     assert scored(folder, drive)["all"]["coverage"] >= COVERAGE

@@ -93,6 +93,8 @@ class ProcessNoiseConfig:
     omega_max_degps: float
     omega_weights: tuple
     tau_s: float
+    rate_gap_s: float
+    rate_gap_alpha_degps2: float
 
 
 @dataclass(frozen=True)

@@ -232,6 +232,14 @@ PROCESS_NOISE = Table("process_noise", "Per-step process noise of the body-frame
     Key("omega_weights", VECTOR3, (0.07, 0.07, 0.25),
         "Weights of omega_max about body x, y, z.", "", ge(0)),
     Key("tau_s", NUMBER, 0.7, "Time to go from zero to the largest angular rate.", "s", gt(0)),
+    Key("rate_gap_s", NUMBER, 0.0,
+        "A gap in the yaw rate's readings: a span predicted more than this after the last reading "
+        "applied of a sensor measuring wz (gyro, steering) has the yaw-acceleration noise of "
+        "rate_gap_alpha_degps2 instead of omega_weights[2] omega_max / tau_s (README: The filter). "
+        "Set it above the sensors' usual interval; 0: no gap rule.", "s", ge(0)),
+    Key("rate_gap_alpha_degps2", NUMBER, 50.0,
+        "The bound on the yaw acceleration |dwz/dt| of the real motion, used in a gap of the yaw "
+        "rate's readings (rate_gap_s).", "deg/s^2", gt(0)),
 ))
 
 VEHICLE = Table("vehicle", "Vehicle geometry.", (

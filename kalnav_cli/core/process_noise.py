@@ -52,13 +52,22 @@ def body_noise_density(a_max_mps2, a_weights, omega_max_radps, omega_weights, ta
     w_lin = np.asarray(a_weights, dtype=float)
     w_ang = np.asarray(omega_weights, dtype=float)
     alpha_max = w_ang[2] * omega_max_radps / tau_s
-    sigma = np.empty(N_STATES)
+    sigma = np.zeros(N_STATES)
     sigma[0:3] = w_lin * a_max_mps2 * T * T / 2.0
     sigma[3] = w_lin[1] * a_max_mps2 * T
     sigma[4:7] = w_ang * omega_max_radps * T
-    sigma[7] = alpha_max * T
     # q = sigma^2 / T
-    return sigma * sigma / T
+    q = sigma * sigma / T
+    q[7] = yaw_acceleration_density(alpha_max, T)
+    return q
+
+
+def yaw_acceleration_density(alpha_max_radps2, step_s):
+    """Spectral density of the yaw-acceleration noise for a bound ``alpha_max`` (rad/s^2) whose
+    per-step sigma is specified at the nominal step T (``step_s``, s), as in
+    :func:`body_noise_density`: ``q = (alpha_max T)^2 / T`` (rad^2/s^3)."""
+    sigma = alpha_max_radps2 * step_s
+    return sigma * sigma / step_s
 
 
 @jit

@@ -32,7 +32,7 @@ from kalnav_cli.core.correlation import BLOCK_WIDTH, propagate_blocks
 from kalnav_cli.core.jit import jit, jit_cold, jit_loop
 from kalnav_cli.core.kinematics import TRANSITION_JACOBIAN
 from kalnav_cli.core.linearised import linearised_prediction, linearised_work, predict_linearised, reference_at
-from kalnav_cli.core.state import N_STATES, PITCH
+from kalnav_cli.core.state import N_STATES, PITCH, WZ
 from kalnav_cli.core.zupt import zero_velocity_update
 from kalnav_cli.models.augment import measure_reading, no_augmentation
 from kalnav_cli.models.dispatch import measure, usable
@@ -40,7 +40,7 @@ from kalnav_cli.models.registry import MAX_FIELDS
 from kalnav_cli.replay import records
 from kalnav_cli.replay.policy import (
     CONTROL_TAU_S, FAIL_CONSECUTIVE, FAIL_FRACTION, FAIL_MIN_GATED_S, FAIL_ON, FAIL_PROBATION_S, FAIL_WINDOW,
-    PITCH_LIMIT_RAD, ZUPT_DWELL_S, ZUPT_ON, ZUPT_VAR_V, ZUPT_VAR_WZ, loop_options,
+    PITCH_LIMIT_RAD, RATE_GAP_Q_WZ, RATE_GAP_S, ZUPT_DWELL_S, ZUPT_ON, ZUPT_VAR_V, ZUPT_VAR_WZ, loop_options,
 )
 from kalnav_cli.replay.supervision import (
     FAILED, G_FAILED_AT, G_RUN_START, G_STATUS, N_RECORD_F, N_RECORD_I, R_CAUSE, R_EVENT, R_KIND, R_OTHER, R_SENSOR, R_T,
@@ -67,9 +67,10 @@ _K_OUT, _ROW, _K_BASE, _ROW_BASE, _STATUS, _STATUS_EVENT, _CLAMPS, _N_REC, _RESU
 
 # Slots of the float ``clock`` vector: current filter time, first event time, time and pitch
 # of the first pitch clamp, the time the controller track's offset was last brought up to date
-# and the offset (3).
+# and the offset (3), the time of the last reading applied of a sensor measuring wz.
 _T, _T0, _CLAMP_T, _CLAMP_PITCH, _CTRL_T, _CTRL = range(6)
-_N_CLOCK = _CTRL + 3
+_WZ_T = _CTRL + 3
+_N_CLOCK = _WZ_T + 1
 
 #: Columns of a state row in the loop's buffer after the n states: the zup flag (0 or 1) and
 #: the controller track (x, y, z; written when it is on), at ``n + ROW_ZUPT`` and ``n + ROW_CTRL``.
@@ -265,11 +266,12 @@ def replay_events(
     ``blocks`` are the calibration states (:mod:`kalnav_cli.augmentation`): each sensor's state
     indices (:func:`~kalnav_cli.models.augment.measure_reading`) and their correlation models.
 
-    ``clock`` holds the current filter time, the first event time, the first pitch clamp and
-    the controller track's offset; ``carry`` the next output and ledger rows, the first of each
-    in this chunk's buffers, the status and the event of a failure, the pitch clamps, the
-    records in ``rec_i``/``rec_f`` and, when the call returned early to have the records
-    emptied, the event to resume from (else ``end``); ``zupt`` the zup mode
+    ``clock`` holds the current filter time, the first event time, the first pitch clamp, the
+    controller track's offset and the time of the last reading applied of a sensor measuring wz
+    (the yaw rate's gap rule: ``options`` ``RATE_GAP_S``, ``RATE_GAP_Q_WZ``); ``carry`` the next
+    output and ledger rows, the first of each in this chunk's buffers, the status and the event of
+    a failure, the pitch clamps, the records in ``rec_i``/``rec_f`` and, when the call returned
+    early to have the records emptied, the event to resume from (else ``end``); ``zupt`` the zup mode
     (:mod:`~kalnav_cli.replay.zupt`); ``guard`` the failure check's counts
     (:mod:`~kalnav_cli.replay.supervision`). The chunk's output and ledger buffers are filled
     in place; see :func:`run_filter` for their meaning. ``scratch`` is :func:`loop_scratch`:
@@ -277,7 +279,10 @@ def replay_events(
     so it allocates nothing and copies arrays element by element.
     """
     t0 = clock[_T0]
-    work, lin, H_rows, ph_rows, x_ref, comps, nu_prior, s_prior, r_var, nu_seq, s_seq = scratch
+    work, lin, H_rows, ph_rows, x_ref, comps, nu_prior, s_prior, r_var, nu_seq, s_seq, q_span = scratch
+    for i in range(N_STATES):
+        q_span[i] = q_body[i]
+    rate_gap_s, rate_gap_q_wz = options[RATE_GAP_S], options[RATE_GAP_Q_WZ]
     linearised = ref_t.shape[0] > 0
     zupt_on = options[ZUPT_ON] > 0.0
     fail_on = options[FAIL_ON] > 0.0
@@ -298,20 +303,24 @@ def replay_events(
         leaving = hold and _leaves_zupt(e, event_sensor, event_z, event_skip, sensor_zupt_speed, guard, fail_on)
         if leaving:
             hold = False
+        if rate_gap_s > 0.0:
+            # the span to this reading: the yaw rate unmeasured for longer than rate_gap_s, its
+            # noise is the yaw-acceleration bound's (README: The filter, gaps in the yaw rate)
+            q_span[WZ] = rate_gap_q_wz if t_e - clock[_WZ_T] > rate_gap_s else q_body[WZ]
         # Every output time strictly before this event (ties are recorded after the readings).
         # (checked here first: most events have no output time before them)
         if carry[_K_OUT] - carry[_K_BASE] < state_t.shape[0] and t0 + carry[_K_OUT] * output_step_s < t_e:
-            record_outputs_until(t_e, False, x, P, clock, carry, t0, output_step_s, predict_step_s, q_body, work,
+            record_outputs_until(t_e, False, x, P, clock, carry, t0, output_step_s, predict_step_s, q_span, work,
                                  state_t, state_rows, state_P, zupt[Z_ON] == 1.0, limit, tau_s, transition,
                                  ref_t, ref_x, lin, blocks)
         # from where the outputs left the filter (they predicted it to the last output time)
         t_from = zupt[Z_LAST_VOTE] if leaving else clock[_T]
         if t_e - t_from >= NEGLIGIBLE_SPAN_S:
             if linearised:
-                clock[_T] = predict_to_reference(x, P, t_from, t_e, predict_step_s, q_body, work, hold, transition,
+                clock[_T] = predict_to_reference(x, P, t_from, t_e, predict_step_s, q_span, work, hold, transition,
                                                  ref_t, ref_x, lin)
             else:
-                clock[_T] = predict_to(x, P, t_from, t_e, predict_step_s, q_body, work, hold, transition, blocks)
+                clock[_T] = predict_to(x, P, t_from, t_e, predict_step_s, q_span, work, hold, transition, blocks)
             if abs(x[PITCH]) > limit:
                 _count_clamp(x, limit, t_e, carry, clock)
         else:
@@ -416,6 +425,8 @@ def replay_events(
             apply_components(x, P, ph_rows, nu_seq, s_seq, n_valid)
         if accepted and not failed and (tau_s > 0.0 or abs(x[PITCH]) > limit):
             _updated(x, bx, by, bz, t_e, tau_s, limit, carry, clock)
+        if accepted and not failed and sensor_measured[s, WZ]:
+            clock[_WZ_T] = t_e
         gate = sensor_gate[s, n_valid]
         for r in range(first_row, row):
             if led_reason[r] != 0:
@@ -554,7 +565,7 @@ def run_filter(
     x = np.array(x0, dtype=float)
     P = np.array(P0, dtype=float)
     clock = np.zeros(_N_CLOCK)
-    clock[_T] = clock[_T0] = clock[_CTRL_T] = t0
+    clock[_T] = clock[_T0] = clock[_CTRL_T] = clock[_WZ_T] = t0
     carry = np.zeros(9, dtype=np.int64)
     carry[_STATUS], carry[_STATUS_EVENT] = records.STATUS_OK, -1
     zupt = np.zeros(N_ZUPT)
@@ -611,16 +622,17 @@ def run_filter(
 def loop_scratch(n_states=N_STATES):
     """The scratch buffers of :func:`replay_events` for a filter of ``n_states`` states, made
     once per run: ``(work, lin, H_rows, ph_rows, x_ref, comps, nu_prior, s_prior, r_var, nu_seq,
-    s_seq)`` = the prediction's (:func:`~kalnav_cli.core.ekf.predict_work`) and the linearised
+    s_seq, q_span)`` = the prediction's (:func:`~kalnav_cli.core.ekf.predict_work`) and the linearised
     prediction's (:func:`~kalnav_cli.core.linearised.linearised_work`) work space, the Jacobian
     rows and ``P H^T`` of a reading's components ((MAX_FIELDS, n) each), the reference at a
     reading (8), and per valid component of a reading (MAX_FIELDS each): its component, its
     prior innovation and variance, its R, and its sequential innovation and variance
-    (:func:`~kalnav_cli.core.ekf.decorrelate`)."""
+    (:func:`~kalnav_cli.core.ekf.decorrelate`), and the process-noise densities of the span
+    being predicted (8: ``q_body``, wz's raised in a gap of the yaw rate's readings)."""
     rows = (MAX_FIELDS, n_states)
     return (predict_work(), linearised_work(), np.empty(rows), np.empty(rows), np.empty(N_STATES),
             np.empty(MAX_FIELDS, dtype=np.int64), np.empty(MAX_FIELDS), np.empty(MAX_FIELDS), np.empty(MAX_FIELDS),
-            np.empty(MAX_FIELDS), np.empty(MAX_FIELDS))
+            np.empty(MAX_FIELDS), np.empty(MAX_FIELDS), np.empty(N_STATES))
 
 
 def _augmentation_arrays(augmentation, n_sensors, n_states, reference):

@@ -1,5 +1,6 @@
 """What the replay loop is told besides the readings: zero-velocity updates, the failure check,
-the controller track and the pitch clamp, as plain arrays (SPEC 11.4, 11.5, 11.7).
+the controller track, the pitch clamp and the yaw rate's gap noise, as plain arrays (SPEC 11.4,
+11.5, 11.7).
 
 The loop takes these as NumPy arrays with named slots, built here from plain values (the
 pipeline reads them from the config); nothing in this module is compiled.
@@ -32,8 +33,9 @@ ZUPT_WITHHELD_TYPES = ("encoder", "doppler", "steering")
 #: Slots of the options vector.
 (ZUPT_ON, ZUPT_DWELL_S, ZUPT_VAR_V, ZUPT_VAR_WZ,
  FAIL_ON, FAIL_CONSECUTIVE, FAIL_MIN_GATED_S, FAIL_WINDOW, FAIL_FRACTION, FAIL_RECOVERY, FAIL_INFLATE,
- FAIL_PROBATION_S, FAIL_PROBATION_PASSES, FAIL_JUMP_NIS, FAIL_JUMP_GAP_S, CONTROL_TAU_S, PITCH_LIMIT_RAD) = range(17)
-N_OPTIONS = 17
+ FAIL_PROBATION_S, FAIL_PROBATION_PASSES, FAIL_JUMP_NIS, FAIL_JUMP_GAP_S, CONTROL_TAU_S, PITCH_LIMIT_RAD,
+ RATE_GAP_S, RATE_GAP_Q_WZ) = range(19)
+N_OPTIONS = 19
 
 #: Divergence recoveries (``filter.failure.recovery``).
 RECOVERY_INFLATE, RECOVERY_REINITIALISE = range(2)
@@ -43,7 +45,8 @@ RECOVERY_NAMES = ("inflate", "reinitialise")
 PITCH_LIMIT_DEG = 89.0
 
 
-def loop_options(zupt=None, failure=None, control_tau_s=0.0, pitch_limit_deg=PITCH_LIMIT_DEG):
+def loop_options(zupt=None, failure=None, control_tau_s=0.0, pitch_limit_deg=PITCH_LIMIT_DEG, rate_gap_s=0.0,
+                 rate_gap_q_wz=0.0):
     """The options vector of the replay loop, shape (N_OPTIONS,).
 
     Parameters
@@ -60,6 +63,11 @@ def loop_options(zupt=None, failure=None, control_tau_s=0.0, pitch_limit_deg=PIT
         Time constant of the controller track (s); 0 = no track.
     pitch_limit_deg : float
         |pitch| is clamped to this after every prediction and update.
+    rate_gap_s, rate_gap_q_wz : float
+        A span predicted more than ``rate_gap_s`` (s) after the last reading applied of a sensor
+        that measures wz gets the yaw-acceleration spectral density ``rate_gap_q_wz``
+        (rad^2/s^3, :func:`~kalnav_cli.core.process_noise.yaw_acceleration_density`) instead of
+        the process noise's; ``rate_gap_s`` = 0: never.
     """
     options = np.zeros(N_OPTIONS)
     if zupt is not None:
@@ -83,6 +91,8 @@ def loop_options(zupt=None, failure=None, control_tau_s=0.0, pitch_limit_deg=PIT
         options[FAIL_WINDOW] = 1.0  # the loop's window buffers keep one column
     options[CONTROL_TAU_S] = control_tau_s
     options[PITCH_LIMIT_RAD] = math.radians(pitch_limit_deg)
+    options[RATE_GAP_S] = rate_gap_s
+    options[RATE_GAP_Q_WZ] = rate_gap_q_wz
     return options
 
 

@@ -27,6 +27,7 @@ import numpy as np
 
 from kalnav_cli.calibration import Calibration, SensorInfo, calibrate_readings
 from kalnav_cli.calibration.motion import Series, field_series
+from kalnav_cli.calibration.observability import ODOMETRY_WINDOW_S
 from kalnav_cli.config import Config
 from kalnav_cli.config.toml_text import dump_toml
 from kalnav_cli.config.validate import build_config
@@ -158,7 +159,8 @@ class CalibrationRun:
     filter: "FilterEstimates | None" = None
 
 
-def calibrate(log_paths, config: Config, reference_path=None, sort=False, augmented=True) -> CalibrationRun:
+def calibrate(log_paths, config: Config, reference_path=None, sort=False, augmented=True,
+              odometry_window_s: float = ODOMETRY_WINDOW_S) -> CalibrationRun:
     """Read logs with ``config`` and fit every calibration the readings support; with
     ``augmented``, also replay them through the filter with calibration states
     (:func:`filter_estimates`).
@@ -174,11 +176,14 @@ def calibrate(log_paths, config: Config, reference_path=None, sort=False, augmen
         Sort out-of-order rows by time (as ``kalnav replay --sort``).
     augmented : bool
         Run the augmented filter too.
+    odometry_window_s : float
+        Window length of the gyro-free odometry fit (s; :func:`~kalnav_cli.calibration.calibrate_readings`).
 
     Raises
     ------
     KalnavError
-        Unreadable logs or reference, a reference without a state column.
+        Unreadable logs or reference, a reference without a state column, an odometry window
+        that is not positive.
     """
     sensors = build_sensor_table(config)
     log = read_logs(log_paths, logged_fields(config), tuple(config.inputs.values()), sort=sort,
@@ -201,7 +206,7 @@ def calibrate(log_paths, config: Config, reference_path=None, sort=False, augmen
     infos = {name: SensorInfo(sensor.type, tuple(sensor.params.get("lever_arm_body_m", (0.0, 0.0, 0.0))),
                               sensor.params.get("lateral_offset_m", 0.0))
              for name, sensor in config.sensors.items()}
-    calibration = calibrate_readings(readings, infos, config.vehicle.wheelbase_m, reference)
+    calibration = calibrate_readings(readings, infos, config.vehicle.wheelbase_m, reference, odometry_window_s)
     figures = _figures(calibration, readings, infos, reference)
     estimates = filter_estimates(log_paths, config, sort) if augmented else None
     return CalibrationRun(calibration, config, tuple(str(p) for p in log_paths),

@@ -210,3 +210,16 @@ def test_fits_leave_out_the_readings_a_replay_would_not_apply(tmp_path, monkeypa
     calibrate([path], load_config(None, ["sensors.gps.min_satellites=5"]), augmented=False)
     np.testing.assert_array_equal(seen["gps"][0], [0.0, 2.0])        # the 2-satellite fix left out
     np.testing.assert_array_equal(seen["encoder"][0], [0.5, 1.5])    # the repeat left out
+
+
+def test_the_odometry_window_option_states_the_fits_default_and_refuses_a_bad_window(tmp_path):
+    from kalnav_cli.calibration.observability import ODOMETRY_WINDOW_S
+
+    help_text = CliRunner().invoke(cli, ["calibrate", "--help"]).output
+    assert f"(s; default {ODOMETRY_WINDOW_S:g})" in " ".join(help_text.split())
+    log = tmp_path / "log.csv"
+    log.write_text("t,sensor,v\n0.0,encoder,1.0\n")
+    result = CliRunner().invoke(cli, ["calibrate", str(log), "--out", str(tmp_path / "c.toml"),
+                                      "--odometry-window-s", "0", "--no-filter"])
+    assert result.exit_code == 1
+    assert "odometry window 0 s: must be positive" in result.output

@@ -340,6 +340,19 @@ def test_an_odometry_time_offset_beyond_its_range_or_too_uncertain_is_not_determ
     assert odometry._time_offset_note(float("nan"), 0.1) is not None
 
 
+def test_the_odometry_window_is_a_parameter_of_the_fit():
+    """The gyro-free fit's dead-reckoning horizon (Victoria Park: see OdometryInputs.window_s): 80 s
+    windows halve the windows of the 420 s drive and still find the encoder scale."""
+    readings = readings_of(without(calibration_run().log, NO_GYRO))
+    long = calibrate_readings(readings, SENSORS, WHEELBASE_M, odometry_window_s=80.0).get("encoder", "scale_error")
+    assert "positions in windows of 80 s, each window's start pose free" in long.method
+    assert long.data["windows"] == 5 and gyro_free().get("encoder", "scale_error").data["windows"] == 10
+    assert abs(long.value - TRUTH[("encoder", "scale_error")]) <= min(TOLERANCE[("encoder", "scale_error")],
+                                                                      3.0 * long.sigma)
+    with pytest.raises(KalnavError, match=r"^odometry window 0 s: must be positive$"):
+        calibrate_readings(readings, SENSORS, WHEELBASE_M, odometry_window_s=0.0)
+
+
 def test_a_wheel_off_the_centreline_is_modelled_by_its_lateral_offset():
     """The encoder moved to a rear-left wheel 0.76 m from the centreline reads V + wz l, l = -0.76 m."""
     run = calibration_run()

@@ -31,6 +31,9 @@ VP_CONFIG = ROOT / "configs" / "examples" / "victoria_park.toml"
 #: not), which measures no calibration.
 DR_SCORED_UNTIL_S = 250.0
 
+#: The odometry fit's window for this log (s): the example config's comment gives the reason.
+ODOMETRY_WINDOW_S = 160.0
+
 pytestmark = pytest.mark.skipif(not VICTORIA_PARK.is_dir(),
                                 reason=f"{VICTORIA_PARK} absent: the recorded logs are not on this machine")
 
@@ -63,7 +66,8 @@ def calibrated(folder: str) -> dict:
     config = uncalibrated(Path(folder))
     out = Path(folder) / "vp-calibrated.toml"
     result = CliRunner().invoke(cli, ["calibrate", *vp_logs(), "--config", str(config), "--out", str(out),
-                                      "--no-filter"], prog_name="kalnav", catch_exceptions=False)
+                                      "--no-filter", "--odometry-window-s", str(ODOMETRY_WINDOW_S)],
+                                prog_name="kalnav", catch_exceptions=False)
     assert result.exit_code == 0, result.output
     return {"in": config, "out": out, "stdout": result.stdout, "stderr": result.stderr, "text": out.read_text(),
             "document": tomllib.loads(out.read_text())}
@@ -109,23 +113,23 @@ def test_victoria_park_calibrates_encoder_scale_steering_and_time_offsets_withou
     # each value written with its sigma and the gyro-free method in the comment above it
     comments = " ".join(line[2:] for line in vp["text"].splitlines() if line.startswith("# "))
     assert comments.count("(1 sigma): bicycle model (no gyro) dead-reckoned from encoder and steering, encoder "
-                          "at -0.76 m on body x vs gps positions in windows of 40 s") == 6  # k; b, s, c3; 2 offsets
+                          "at -0.76 m on body x vs gps positions in windows of 160 s") == 5  # k; b, s, c3; gps offset
     assert "kalnav calibrate: 6 of 6 parameters determined" in vp["stdout"]
     assert "not determined" not in vp["stderr"]
     # plausible for a car: a small scale error, a steering bias under a degree
     assert abs(encoder["scale_error"]) < 0.02 and 0.1 < abs(steering["bias_deg"]) < 1.0
     sigma = float(comments.split("bias = ")[1].split("+-")[1].split()[0])  # deg
     assert 0.0 < sigma < 0.2 and abs(steering["bias_deg"]) > 3.0 * sigma
-    # the steering lags the motion by most of a second, against the encoder's clock; the GPS is
-    # stamped a third of a second early against it (sigmas 0.15 s and 0.13 s)
-    # "time_offset_s = -0.80516 +- 0.15 s (1 sigma): ...": fitted value and sigma, in file order
+    # the steering shares the encoder's clock (the same logger): its offset is determined, within
+    # 2 sigma of zero and not written; the GPS is stamped about a second early against them
+    # "time_offset_s = 1.18088 +- 0.096 s (1 sigma): ...": fitted value and sigma
     written = [(float(value), float(sigma)) for value, sigma in
                re.findall(r"time_offset_s = (\S+) \+- (\S+) s \(1 sigma\)", comments)]
-    assert [value for value, _ in written] == pytest.approx([gps["time_offset_s"], steering["time_offset_s"]],
-                                                             abs=1e-4)
-    offsets = {"gps": written[0][1], "steering": written[1][1]}
-    assert -1.2 < steering["time_offset_s"] < -0.5 and abs(steering["time_offset_s"]) > 4.0 * offsets["steering"]
-    assert 0.1 < gps["time_offset_s"] < 0.6 and gps["time_offset_s"] > 2.0 * offsets["gps"]
+    assert [value for value, _ in written] == pytest.approx([gps["time_offset_s"]], abs=1e-4)
+    assert 0.9 < gps["time_offset_s"] < 1.5 and gps["time_offset_s"] > 4.0 * written[0][1]
+    assert steering["time_offset_s"] == 0.0
+    steering_offset = re.search(r"- steering\.time_offset_s: (\S+) \+- (\S+) ms", vp["text"])
+    assert abs(float(steering_offset[1])) < 2.0 * float(steering_offset[2])
 
 
 def test_the_example_config_holds_that_calibration_on_the_gps_clock(vp):

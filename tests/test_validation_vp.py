@@ -107,7 +107,9 @@ def test_all_gps_rms_max_and_coverage_meet_the_targets(all_gps):
     h = all_gps["report"]["horizontal"]
     print(f"all GPS: RMS {h['rms_m']:.3f} m, max {h['max_m']:.2f} m at {h['max_t_s']:.1f} s, "
           f"coverage {h['coverage']:.3f} ({all_gps['report']['rows']['scored']} fixes)")
-    assert all_gps["report"]["rows"]["scored"] == 4463
+    # 4466 fixes less the 3 invalid ones and the last, 34 ms after the last state row (the run's
+    # 0.1 s output grid starts at the first dr.csv reading, 1.181 s early on the GPS clock)
+    assert all_gps["report"]["rows"]["scored"] == 4462
     assert h["rms_m"] <= 2.5
     assert h["max_m"] <= 20.0
     assert 0.85 <= h["coverage"] <= 0.99
@@ -132,18 +134,16 @@ def test_withheld_blocks_coverage_meets_the_target(blocks):
     print(f"GPS withheld in {len(blocks['spans'])} blocks of {BLOCK_S:g} s: RMS {h['rms_m']:.3f} m, "
           f"max {h['max_m']:.2f} m at {h['max_t_s']:.1f} s, coverage {h['coverage']:.3f} "
           f"({blocks['report']['rows']['scored']} withheld fixes)")
-    assert len(blocks["spans"]) == 13 and blocks["report"]["rows"]["scored"] == 2125
+    assert len(blocks["spans"]) == 13 and blocks["report"]["rows"]["scored"] == 2124  # the last fix: as above
     assert h["coverage"] >= 0.85
 
 
-@pytest.mark.xfail(strict=True, reason="RMS 10.08 m in the withheld blocks (target 8 m): the bicycle model's "
-                   "dead reckoning over 60 s from the heading the filter has at the block's start; see "
-                   "/work/notes/validation_victoria_park.md")
 def test_withheld_blocks_rms_meets_the_target(blocks):
     assert blocks["report"]["horizontal"]["rms_m"] <= 8.0
 
 
-@pytest.mark.xfail(strict=True, reason="max 34.7 m in the withheld blocks (target 30 m; 4 of 13 blocks reach "
-                   "30-35 m, each in the tight turns); see /work/notes/validation_victoria_park.md")
+@pytest.mark.xfail(strict=True, reason="max 34.0 m in the withheld blocks at t = 379 s (target 30 m): the 321 s "
+                   "block starts 11-17 deg off after GPS gaps of 5.6, 7.4 and 4.4 s in a slow turn before it, "
+                   "whatever the calibration's window; see /work/notes/validation_victoria_park.md")
 def test_withheld_blocks_max_meets_the_target(blocks):
     assert blocks["report"]["horizontal"]["max_m"] <= 30.0

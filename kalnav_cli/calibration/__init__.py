@@ -51,6 +51,7 @@ from kalnav_cli.calibration.motion import (
 from kalnav_cli.calibration.observability import (
     ALIGN_WINDOW_S,
     MIN_SURVEY_POINTS,
+    ODOMETRY_WINDOW_S,
     MIN_WINDOW_FIXES,
 )
 from kalnav_cli.calibration.odometry import OdometryInputs, odometry_fit
@@ -87,7 +88,8 @@ class SensorInfo:
     lateral_offset_m: float = 0.0
 
 
-def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, reference=None) -> Calibration:
+def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, reference=None,
+                       odometry_window_s: float = ODOMETRY_WINDOW_S) -> Calibration:
     """Fit every sensor's calibration the readings support.
 
     Parameters
@@ -105,6 +107,9 @@ def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, refere
         simulator's truth: the fallback where no raw sensor gives speed, yaw rate or heading,
         and the only source for AHRS pitch and roll biases. A replay of the same sensors is not
         independent of them.
+    odometry_window_s : float
+        Window length of the gyro-free odometry fit (s; :class:`~kalnav_cli.calibration.odometry.
+        OdometryInputs` ``window_s``): the dead-reckoning horizon it is fitted for.
 
     Returns
     -------
@@ -113,11 +118,14 @@ def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, refere
     Raises
     ------
     KalnavError
-        A sensor of ``readings`` is not in ``sensors``, or arrays of the wrong shape.
+        A sensor of ``readings`` is not in ``sensors``, arrays of the wrong shape, or an
+        ``odometry_window_s`` that is not positive.
     ModelError
         An unknown sensor type.
     """
-    signals = _Signals(_checked(readings, sensors), sensors, reference, wheelbase_m)
+    if not odometry_window_s > 0:
+        raise KalnavError(f"odometry window {odometry_window_s:g} s: must be positive")
+    signals = _Signals(_checked(readings, sensors), sensors, reference, wheelbase_m, odometry_window_s)
     estimates = tuple(estimate for name in sensors for estimate in signals.fit(name))
     return Calibration(estimates, signals.fitted)
 
@@ -138,8 +146,9 @@ def _checked(readings: dict, sensors: dict) -> dict:
 class _Signals:
     """The shared signals of a log (rest periods, heading, dead reckoning) and the fits."""
 
-    def __init__(self, readings: dict, sensors: dict, reference, wheelbase_m: float):
+    def __init__(self, readings: dict, sensors: dict, reference, wheelbase_m: float, odometry_window_s: float):
         self.readings, self.sensors, self.wheelbase_m = readings, sensors, wheelbase_m
+        self.odometry_window_s = odometry_window_s
         self.reference = _reference_series(reference)
         self.first = {}
         for name, info in sensors.items():
@@ -206,7 +215,8 @@ class _Signals:
             inputs = OdometryInputs(self.series(self.speed_name, "v"), self.series(steering, "steer"), x.t,
                                     np.column_stack((x.values, y.values)),
                                     self.sensors[self.fixes_name].lever_arm_body_m[:2],
-                                    self.sensors[self.speed_name].lateral_offset_m, self.wheelbase_m)
+                                    self.sensors[self.speed_name].lateral_offset_m, self.wheelbase_m,
+                                    self.odometry_window_s)
             estimates = odometry_fit(self.speed_name, steering, inputs, fixes_text)
         return {(e.sensor, e.name): e for e in estimates}
 

@@ -11,8 +11,9 @@ offset ``l`` on body x, which under the principal motion assumption reads ``u = 
     wz    = V tan(alpha) / L
     psi   = integral of wz,   D = integral of V (-sin psi, cos psi)
 
-dead-reckoned over windows of :data:`ODOMETRY_WINDOW_S`, each with its own free start position
-``p_w`` and rotation ``phi_w`` (the unknown heading), against the fixes in it::
+dead-reckoned over windows of ``window_s`` (default :data:`ODOMETRY_WINDOW_S`), each with its
+own free start position ``p_w`` and rotation ``phi_w`` (the unknown heading), against the fixes
+in it::
 
     fix = p_w + R(phi_w) (D(t) - D(t_w)) + R(phi_w + psi(t)) a      (a: antenna lever arm)
 
@@ -95,6 +96,15 @@ class OdometryInputs:
     lateral_offset_m : float
         The speed sensor's position on body x (m, right positive; a rear-left wheel is negative).
     wheelbase_m : float
+    window_s : float
+        Length of the dead-reckoning windows (s): the horizon over which the bicycle model is
+        held to the fixes with one start pose. Longer windows hold the steering bias, cubic and
+        time offsets to the track's shape over more turns, but let the steering noise walk the
+        heading further (Victoria Park, where the fixes' error is correlated over seconds and
+        the log is 26 min long: 40 s windows predict 60 s of dead reckoning to 8.5 m RMS, 80 to
+        240 s windows to 4.7-5.1 m; on the simulated 7-min drive 80 s windows leave 5 windows
+        and the steering fits 2-2.5 sigma off their truth, 120 s windows miss a 0.8 s steering
+        lag).
     """
 
     speed: Series
@@ -104,6 +114,7 @@ class OdometryInputs:
     lever_arm_m: tuple
     lateral_offset_m: float
     wheelbase_m: float
+    window_s: float = ODOMETRY_WINDOW_S
 
 
 class _Problem:
@@ -118,7 +129,7 @@ class _Problem:
         breaks = np.concatenate(([True], (np.diff(t) > MAX_INTERP_GAP_S) | ~steer_ok[1:] | ~steer_ok[:-1]))
         segment = np.cumsum(breaks) - 1
         segment_start = t[np.flatnonzero(breaks)][segment]
-        window = np.where(steer_ok, segment * 10**6 + np.floor((t - segment_start) / ODOMETRY_WINDOW_S), -1)
+        window = np.where(steer_ok, segment * 10**6 + np.floor((t - segment_start) / inputs.window_s), -1)
         self.window_of_grid = window.astype(np.int64)
         # a fix belongs to a window when both grid points around it do
         after = np.clip(np.searchsorted(t, inputs.t_fix, side="right"), 1, max(len(t) - 1, 1))
@@ -310,13 +321,13 @@ def odometry_fit(speed_name: str, steering_name: str, inputs: OdometryInputs, fi
     problem = _Problem(inputs)
     offset = f", {speed_name} at {inputs.lateral_offset_m:+g} m on body x" if inputs.lateral_offset_m else ""
     method = (f"bicycle model (no gyro) dead-reckoned from {speed_name} and {steering_name}{offset} vs "
-              f"{fixes_name} positions in windows of {ODOMETRY_WINDOW_S:g} s, each window's start pose free")
+              f"{fixes_name} positions in windows of {inputs.window_s:g} s, each window's start pose free")
     distance = float(sum(np.ptp(np.interp(problem.t_fix[problem.fix_window == w], problem.t, problem.distance_m))
                          for w in range(problem.n_windows)))
     distance_note = check_distance(distance, f"{speed_name} scale")
     offset_sensors = (steering_name, fixes_name)
     if problem.n_windows == 0:
-        note = (f"no window of {ODOMETRY_WINDOW_S:g} s with {MIN_WINDOW_FIXES} {fixes_name} fixes and "
+        note = (f"no window of {inputs.window_s:g} s with {MIN_WINDOW_FIXES} {fixes_name} fixes and "
                 f"{ODOMETRY_MIN_WINDOW_DISTANCE_M:g} m of travel: odometry not calibrated")
         return ([undetermined(speed_name, SCALE, "1", method, note, {"distance_m": distance})]
                 + [undetermined(steering_name, name, unit, method, note) for name, unit in STEERING_PARAMETERS]

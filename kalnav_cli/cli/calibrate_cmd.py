@@ -18,8 +18,11 @@ from kalnav_cli.cli.options import config_option
 @click.option("--sort", is_flag=True, help="Sort out-of-order rows by time.")
 @click.option("--filter/--no-filter", "augmented", default=True, show_default=True,
               help="Also replay the logs with calibration states in the filter and report their estimates.")
+@click.option("--odometry-window-s", "odometry_window_s", type=float, default=None,
+              help="Window length of the gyro-free odometry fit (s; default 40): the dead-reckoning horizon the "
+                   "steering and speed calibration is held to with one start pose per window.")
 @click.option("--force", is_flag=True, help="Replace an existing --out file and --report folder.")
-def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, augmented, force):
+def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, augmented, odometry_window_s, force):
     """Fit encoder, Doppler and steering scale and bias, gyro and AHRS biases, compass deviation
     and time offsets from LOG(s); write a config with the determined values, each commented with
     its sigma and method. What the logs cannot determine is reported, not written. The augmented
@@ -28,7 +31,8 @@ def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, aug
     from kalnav_cli.calibrate import write_calibrated_config, write_report
     from kalnav_cli.config import load_config
 
-    run = run_calibration(logs, load_config(config_path), reference_path, sort=sort, augmented=augmented)
+    window = {} if odometry_window_s is None else {"odometry_window_s": odometry_window_s}
+    run = run_calibration(logs, load_config(config_path), reference_path, sort=sort, augmented=augmented, **window)
     path = write_calibrated_config(run, out_path, force=force)
     estimates = run.calibration.estimates
     determined = sum(e.determined for e in estimates)

@@ -34,14 +34,11 @@ from kalnav_cli.config.validate import build_config
 from kalnav_cli.core.angles import wrap
 from kalnav_cli.core.state import STATE_NAMES
 from kalnav_cli.errors import ConfigError, LogFormatError, OutputError
-from kalnav_cli.georef import logged_fields, quality_fields, to_nav_frame
-from kalnav_cli.gps_quality import apply_quality
 from kalnav_cli.io import read_table
-from kalnav_cli.io.logs import read_logs
 from kalnav_cli.io.writers import write_run
 from kalnav_cli.models.correction import deviation
 from kalnav_cli.models.dispatch import MODEL_MODULES
-from kalnav_cli.pipeline import build_sensor_table, replay
+from kalnav_cli.pipeline import build_sensor_table, read_replay_logs, replay
 
 _DEG = 180.0 / math.pi
 
@@ -163,7 +160,7 @@ def calibrate(log_paths, config: Config, reference_path=None, sort=False, augmen
               odometry_window_s: float = ODOMETRY_WINDOW_S) -> CalibrationRun:
     """Read logs with ``config`` and fit every calibration the readings support; with
     ``augmented``, also replay them through the filter with calibration states
-    (:func:`filter_estimates`).
+    (:func:`filter_estimates`, handed the logs as read here: they are read once).
 
     Parameters
     ----------
@@ -186,10 +183,8 @@ def calibrate(log_paths, config: Config, reference_path=None, sort=False, augmen
         that is not positive.
     """
     sensors = build_sensor_table(config)
-    log = read_logs(log_paths, logged_fields(config), tuple(config.inputs.values()), sort=sort,
-                    quality_fields=quality_fields(config))
-    log, _ = to_nav_frame(log, config)  # georeferenced gps fixes into the nav frame
-    log, low_quality = apply_quality(log, config)
+    read = read_replay_logs(log_paths, config, sort)  # georeferenced gps fixes in the nav frame
+    log, low_quality = read.log, read.low_quality
     # the readings a replay would not apply for what they are: repeats, fixes the quality rules
     # drop, rows the input marks unusable
     left_out = log.duplicate | low_quality | log.unusable
@@ -208,7 +203,7 @@ def calibrate(log_paths, config: Config, reference_path=None, sort=False, augmen
              for name, sensor in config.sensors.items()}
     calibration = calibrate_readings(readings, infos, config.vehicle.wheelbase_m, reference, odometry_window_s)
     figures = _figures(calibration, readings, infos, reference)
-    estimates = filter_estimates(log_paths, config, sort) if augmented else None
+    estimates = filter_estimates(log_paths, config, sort, read) if augmented else None
     return CalibrationRun(calibration, config, tuple(str(p) for p in log_paths),
                           None if reference_path is None else str(reference_path), figures, estimates)
 
@@ -225,13 +220,17 @@ def augmented_config(config: Config) -> Config:
     return build_config(document, f"{config.source} with kalnav calibrate's default calibration states")
 
 
-def filter_estimates(log_paths, config: Config, sort=False) -> "FilterEstimates | None":
+def filter_estimates(log_paths, config: Config, sort=False, read=None) -> "FilterEstimates | None":
     """Replay the logs with calibration states (:func:`augmented_config`): each state's final
-    value and sigma, and its track over the run; None when no sensor can have one."""
+    value and sigma, and its track over the run; None when no sensor can have one.
+
+    ``read``: the logs as :func:`~kalnav_cli.pipeline.read_replay_logs` read them with ``config``,
+    so that they are not read again (the augmented config only adds calibration states, so it
+    reads them alike)."""
     augmented = augmented_config(config)
     if not any(sensor.states for sensor in augmented.sensors.values()):
         return None
-    result = replay(log_paths, augmented, sort=sort)
+    result = replay(log_paths, augmented, sort=sort, read=read)
     states = result.tables["states"]
     estimates = result.summary["calibration_states"]
     tracks = {name: (states[name], states[f"sigma_{name}"]) for name in estimates}

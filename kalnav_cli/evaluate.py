@@ -35,7 +35,7 @@ from kalnav_cli.core.chi2 import chi2_quantile
 from kalnav_cli.core.state import X, Y, covariance_column
 from kalnav_cli.errors import KalnavError, LogFormatError
 from kalnav_cli.io import read_table
-from kalnav_cli.plots.run_data import load_run
+from kalnav_cli.run_folder import load_run
 
 #: What the report says of the alignment.
 ALIGNMENT = "none: the nav frame is absolute; the track is interpolated linearly in time to each reference time"

@@ -241,17 +241,54 @@ class PreparedReplay:
         return STATE_NAMES + (self.augmentation.names if self.augmentation is not None else ())
 
 
-def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERATIONS) -> PreparedReplay:
-    """Read logs and build the replay loop's inputs: readings converted and given sigmas, sensor
-    clocks shifted and skipped readings marked (what-if ``alterations`` included), events put in
-    their total order, initial state (``filter.init``) and noise."""
-    sensors = build_sensor_table(config)
-    if not sensors.names:
-        raise KalnavError(f"{config.source}: no sensors are configured")
+@dataclass(frozen=True)
+class ReadLogs:
+    """Logs read as a replay reads them (:func:`read_replay_logs`).
+
+    Attributes
+    ----------
+    log : LogData
+        The readings in file order, converted gps fixes in nav-frame metres and gps sigmas from
+        the hdop (:func:`~kalnav_cli.gps_quality.apply_quality`); logged times (no time offset).
+    nav_frame : NavFrame or None
+        The georeferenced nav frame (:func:`~kalnav_cli.georef.to_nav_frame`), None for none.
+    low_quality : numpy.ndarray of bool, shape (n,)
+        The readings the GPS quality rules drop.
+    """
+
+    log: object
+    nav_frame: "NavFrame | None"
+    low_quality: np.ndarray
+
+
+def read_replay_logs(log_paths, config: Config, sort=False) -> ReadLogs:
+    """Read logs with the config's sensors and inputs, put converted gps fixes into the nav frame
+    and apply the GPS quality rules; nothing is modified in place, so the result can be handed to
+    more than one :func:`prepare_replay` (or :func:`replay`) of configs that read alike (the same
+    ``[inputs]``, ``[nav_frame]`` and sensors with the same types, coordinates and quality keys).
+
+    Raises
+    ------
+    LogFormatError
+        Unreadable or malformed logs (naming the file, row and column).
+    """
     log = read_logs(log_paths, logged_fields(config), tuple(config.inputs.values()), sort=sort,
                     quality_fields=quality_fields(config))
     log, nav_frame = to_nav_frame(log, config)  # converted gps fixes into the nav frame
     log, low_quality = apply_quality(log, config)  # gps sigmas from hdop; readings the quality rules drop
+    return ReadLogs(log, nav_frame, low_quality)
+
+
+def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERATIONS, read=None) -> PreparedReplay:
+    """Read logs (unless ``read``, a :class:`ReadLogs` of them, is given) and build the replay
+    loop's inputs: readings converted and given sigmas, sensor clocks shifted and skipped
+    readings marked (what-if ``alterations`` included), events put in their total order, initial
+    state (``filter.init``) and noise."""
+    sensors = build_sensor_table(config)
+    if not sensors.names:
+        raise KalnavError(f"{config.source}: no sensors are configured")
+    read = read_replay_logs(log_paths, config, sort) if read is None else read
+    log, nav_frame, low_quality = read.log, read.nav_frame, read.low_quality
     if log.t.size == 0:
         found = "; ".join(log.warnings)
         raise KalnavError("no readings in " + ", ".join(str(p) for p in log_paths) + (f" ({found})" if found else ""))
@@ -329,7 +366,7 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
 
 
 def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, progress=None,
-           alterations=NO_ALTERATIONS) -> RunResult:
+           alterations=NO_ALTERATIONS, read=None) -> RunResult:
     """Replay logs through the filter.
 
     Parameters
@@ -349,6 +386,9 @@ def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, 
     alterations : Alterations
         What-if changes (:func:`kalnav_cli.alterations.parse_alterations`): readings withheld
         (ledgered ``withheld``) and sensor clocks shifted; recorded in the manifest and summary.
+    read : ReadLogs, optional
+        ``log_paths`` already read (:func:`read_replay_logs`, with ``sort``) by a caller that
+        uses them too; they are not read again.
 
     Returns
     -------
@@ -361,7 +401,7 @@ def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, 
     """
     if not isinstance(config, Config):
         config = load_config(config, overrides)
-    prepared = prepare_replay(log_paths, config, sort=sort, alterations=alterations)
+    prepared = prepare_replay(log_paths, config, sort=sort, alterations=alterations, read=read)
     gathered = _GatheredTables()
     summary, manifest = _run(prepared, config, command_line, progress, gathered.add)
     return RunResult(gathered.tables(), summary, manifest, config)

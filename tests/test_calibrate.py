@@ -212,6 +212,27 @@ def test_fits_leave_out_the_readings_a_replay_would_not_apply(tmp_path, monkeypa
     np.testing.assert_array_equal(seen["encoder"][0], [0.5, 1.5])    # the repeat left out
 
 
+def test_the_logs_are_read_once_and_the_filter_replays_what_the_fits_read(drive, monkeypatch):
+    """The augmented filter is handed the log the fits read (one read_logs call for both), and
+    estimates exactly what a filter reading the logs itself does."""
+    import kalnav_cli.pipeline as pipeline_module
+    from kalnav_cli.calibrate import filter_estimates
+
+    reads = []
+    read_logs = pipeline_module.read_logs
+    monkeypatch.setattr(pipeline_module, "read_logs", lambda paths, *a, **k: reads.append(list(paths)) or
+                        read_logs(paths, *a, **k))
+    run = calibrate([drive["log"]], load_config())
+    assert reads == [[drive["log"]]]
+    own = filter_estimates([drive["log"]], load_config())
+    assert len(reads) == 2  # the filter alone reads them itself
+    assert run.filter.estimates == own.estimates and run.filter.config_source == own.config_source
+    np.testing.assert_array_equal(run.filter.t, own.t)
+    for name, (value, sigma) in own.tracks.items():
+        np.testing.assert_array_equal(run.filter.tracks[name][0], value)
+        np.testing.assert_array_equal(run.filter.tracks[name][1], sigma)
+
+
 def test_the_odometry_window_option_states_the_fits_default_and_refuses_a_bad_window(tmp_path):
     from kalnav_cli.calibration.observability import ODOMETRY_WINDOW_S
 

@@ -23,7 +23,7 @@ from kalnav_cli.plots import diagnostics, ledger, signals, tracks
 from kalnav_cli.plots.ellipse import default_spacing, path_distance
 from kalnav_cli.plots.render import SAVE_METADATA, figure_bytes, fixed_style, new_figure
 from kalnav_cli.plots.report import report_html
-from kalnav_cli.plots.run_data import load_run
+from kalnav_cli.run_folder import load_run
 
 #: Default plot folder inside the run folder.
 PLOT_DIR = "plots"

@@ -1,7 +1,9 @@
-"""Reading a run folder (``kalnav replay --out``) and a truth table for plotting.
+"""Reading a run folder (``kalnav replay --out``) and a truth table, for ``kalnav plot`` and
+``kalnav evaluate``.
 
 Tables are read with :func:`kalnav_cli.io.read_table` (Parquet or CSV, whichever the run has)
-and handed to the drawing functions as dicts of 1-D numpy arrays.
+and handed on as dicts of 1-D numpy arrays. numpy only here (pandas stays in :mod:`kalnav_cli.io`),
+and nothing of :mod:`kalnav_cli.plots`: evaluating a run does not load matplotlib.
 """
 
 import json

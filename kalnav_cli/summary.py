@@ -182,14 +182,7 @@ def _run_notes_markdown(summary) -> list:
         lines.append("")
     altered = summary.get("alterations")
     if altered is not None:
-        specs = " ".join(f"`{spec}`" for spec in altered["specs"]) or "none (time offsets of the config)"
-        lines += ["## Alterations (what-if run)", "", f"Options: {specs}.", "",
-                  "| sensor | time offset | readings withheld | readings shifted |", "| --- | --- | --- | --- |"]
-        for name, counts in altered["sensors"].items():
-            offset = altered["time_offsets_s"].get(name)
-            shown = "-" if offset is None else f"{offset['seconds']:+g} s ({offset['from']})"
-            lines.append(f"| {name} | {shown} | {counts['withheld']} | {counts['shifted']} |")
-        lines.append("")
+        lines += _alterations_markdown(altered, summary["sensors"])
     init = summary.get("initialisation")
     if init is not None:
         lines += [f"## Initialisation: {init['mode']}", "", "| state | from | t (s) | value | sigma | unit |",
@@ -200,6 +193,33 @@ def _run_notes_markdown(summary) -> list:
                          f"{_fmt(state['sigma'] * scale)} | {unit} |")
         lines.append("")
     return lines
+
+
+def _alterations_markdown(altered, sensors) -> list:
+    """The Alterations section: the options, then one row per sensor they touched (readings
+    withheld or time-shifted, or ``--noise`` added), in the order of ``sensors``."""
+    specs = " ".join(f"`{spec}`" for spec in altered["specs"]) or "none (time offsets of the config)"
+    noise = altered.get("noise", {"sigma": {}, "readings": {}})
+    touched = [name for name in sensors if name in altered["sensors"] or name in noise["sigma"]]
+    lines = ["## Alterations (what-if run)", "", f"Options: {specs}.", "",
+             "| sensor | time offset | readings withheld | readings shifted | noise added (sigma) |",
+             "| --- | --- | --- | --- | --- |"]
+    for name in touched:
+        counts = altered["sensors"].get(name, {"withheld": 0, "shifted": 0})
+        offset = altered["time_offsets_s"].get(name)
+        shown = "-" if offset is None else f"{offset['seconds']:+g} s ({offset['from']})"
+        lines.append(f"| {name} | {shown} | {counts['withheld']} | {counts['shifted']} | "
+                     f"{_noise_cell(noise, name, sensors[name]['fields'])} |")
+    return lines + [""]
+
+
+def _noise_cell(noise, name, fields) -> str:
+    """A sensor's ``--noise`` sigma in the display unit of its fields (angles in degrees), and
+    the number of its readings it was added to; SI units for a sensor without ledger rows."""
+    if name not in noise["sigma"]:
+        return "-"
+    unit, scale = FIELD_DISPLAY[next(iter(fields))] if fields else ("(SI units)", 1.0)
+    return f"{_fmt(noise['sigma'][name] * scale)} {unit} on {noise['readings'][name]} readings"
 
 
 def _calibration_markdown(summary) -> list:

@@ -297,8 +297,8 @@ def test_cli_records_the_alterations_and_rejects_bad_specs(clean_path, tmp_path)
     assert manifest["alterations"]["outages"] == [{"sensor": "gps", "t0_s": 100.0, "t1_s": 140.0}]
     summary_md = (out / "summary.md").read_text()
     assert "## Alterations (what-if run)\n" in summary_md
-    assert "| compass | +0.05 s (--time-offset) | 0 | 750 |" in summary_md
-    assert "| gps | - | 41 | 0 |" in summary_md
+    assert "| compass | +0.05 s (--time-offset) | 0 | 750 | - |" in summary_md
+    assert "| gps | - | 41 | 0 | - |" in summary_md
 
     bad = CliRunner().invoke(cli, ["replay", str(clean_path), "--out", str(tmp_path / "bad"), "--decimate", "gps:0"],
                              prog_name="kalnav")
@@ -322,3 +322,26 @@ def test_cli_noise_is_recorded_in_the_manifest_and_summary(clean_path, tmp_path)
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["alterations"]["noise"] == {"seed": 3, "sigma": {"compass": 0.02}, "readings": {"compass": 750}}
     assert "Options: `--noise compass:0.02` `--noise-seed 3`." in (out / "summary.md").read_text()
+
+
+def test_summary_md_lists_every_alteration_with_the_noise_column(clean_path, tmp_path):
+    """Noise on a sensor nothing else alters (gps) gets a row of its own; noise and a time offset
+    on one sensor share a row; the sigma is shown in summary.md's units (the compass in degrees)."""
+    out = tmp_path / "noisy"
+    result = CliRunner().invoke(cli, ["replay", str(clean_path), "--out", str(out), "--noise", "compass:0.02",
+                                      "--noise", "gps:2", "--time-offset", "compass:0.05", "--drop", "survey"],
+                                prog_name="kalnav")
+    assert result.exit_code == 0, result.output
+    summary_md = (out / "summary.md").read_text()
+    section = summary_md.split("## Alterations (what-if run)\n", 1)[1].split("\n## ", 1)[0]
+    assert section.splitlines() == [
+        "",
+        "Options: `--drop survey` `--time-offset compass:0.05` `--noise compass:0.02` `--noise gps:2` "
+        "`--noise-seed 0`.",
+        "",
+        "| sensor | time offset | readings withheld | readings shifted | noise added (sigma) |",
+        "| --- | --- | --- | --- | --- |",
+        "| compass | +0.05 s (--time-offset) | 0 | 750 | 1.146 deg on 750 readings |",
+        "| gps | - | 0 | 0 | 2.000 m on 151 readings |",
+        "| survey | - | 1 | 0 | - |",
+    ]

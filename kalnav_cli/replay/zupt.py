@@ -16,8 +16,9 @@ moved off somewhere in it.
 The pseudo-measurement is applied once per stop, not at every speed reading: with the state
 held, each further application would count the same knowledge again, and P_vv would shrink
 without limit (after a 15 s stop to a sigma of 0.5 mm/s) while the car creeps below the
-thresholds before it is seen to move: on the clean simulated drive that raised the mean NEES
-from 6.4 to 39."""
+thresholds before it is seen to move: on the clean simulated drive's 20-run Monte Carlo the mean
+NEES is 7.21 with it once per stop (6.71 without zero-velocity updates), 44.2 applied at every
+reading."""
 
 import math
 

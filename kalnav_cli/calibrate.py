@@ -27,8 +27,10 @@ import numpy as np
 
 from kalnav_cli.calibration import Calibration, SensorInfo, calibrate_readings
 from kalnav_cli.calibration.motion import Series, field_series
-from kalnav_cli.calibration.observability import ODOMETRY_WINDOW_S
+from kalnav_cli.calibration.acceleration import ImuSeries
+from kalnav_cli.calibration.observability import MIN_OFFSET_SIGMAS, ODOMETRY_WINDOW_S
 from kalnav_cli.config import Config
+from kalnav_cli.config.schema import GYRO_IMU_FIELDS
 from kalnav_cli.config.toml_text import dump_toml
 from kalnav_cli.config.validate import build_config
 from kalnav_cli.core.angles import wrap
@@ -68,9 +70,6 @@ SUGGESTED_SIGMA = {
     ("doppler", "scale_error"): ("speed sigma = {:.2g} m/s (noise model max(sigma_min_mps, scale_factor |v|))", 1.0),
 }
 
-#: A fitted time offset is written only when it is at least this many sigmas from zero; one
-#: consistent with zero would only move the clock by the fit's noise.
-MIN_OFFSET_SIGMAS = 2.0
 
 #: The yaw deviations fitted with a bias: (sensor type, bias estimate, deviation estimates'
 #: prefix, config key). A bias fitted without its deviation (less than a full turn) absorbed
@@ -198,14 +197,34 @@ def calibrate(log_paths, config: Config, reference_path=None, sort=False, augmen
             readings[name] = (t[order], MODEL_MODULES[sensors.types[i]].convert(log.values[rows[order]],
                                                                                  sensors.params[i]))
     reference = None if reference_path is None else read_reference(reference_path)
+    imu = _imu_series(log, sensor_index, left_out, sensors.names, config)
     infos = {name: SensorInfo(sensor.type, tuple(sensor.params.get("lever_arm_body_m", (0.0, 0.0, 0.0))),
                               sensor.params.get("lateral_offset_m", 0.0))
              for name, sensor in config.sensors.items()}
-    calibration = calibrate_readings(readings, infos, config.vehicle.wheelbase_m, reference, odometry_window_s)
+    calibration = calibrate_readings(readings, infos, config.vehicle.wheelbase_m, reference, odometry_window_s, imu)
     figures = _figures(calibration, readings, infos, reference)
     estimates = filter_estimates(log_paths, config, sort, read) if augmented else None
     return CalibrationRun(calibration, config, tuple(str(p) for p in log_paths),
                           None if reference_path is None else str(reference_path), figures, estimates)
+
+
+def _imu_series(log, sensor_index: np.ndarray, left_out: np.ndarray, names: tuple, config: Config) -> dict:
+    """Gyro name -> :class:`~kalnav_cli.calibration.acceleration.ImuSeries` of the rows that carry
+    both IMU columns (``acc_forward``, ``pitch_rate``; :data:`~kalnav_cli.config.schema.GYRO_IMU_FIELDS`),
+    at the gyro's event times; gyros without them are left out."""
+    imu = {}
+    for i, name in enumerate(names):
+        if config.sensors[name].type != "gyro" or log.quality is None:
+            continue
+        rows = np.flatnonzero((sensor_index == i) & ~left_out)
+        columns = log.quality[rows][:, [GYRO_IMU_FIELDS.index("acc_forward"), GYRO_IMU_FIELDS.index("pitch_rate")]]
+        both = np.all(np.isfinite(columns), axis=1)
+        rows, columns = rows[both], columns[both]
+        if rows.size:
+            t = log.t[rows] + config.sensors[name].time_offset_s
+            order = np.argsort(t, kind="stable")
+            imu[name] = ImuSeries(Series(t[order], columns[order, 0]), Series(t[order], columns[order, 1]))
+    return imu
 
 
 def augmented_config(config: Config) -> Config:

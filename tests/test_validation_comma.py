@@ -110,7 +110,8 @@ def scored(comma, config, name, window=None, overrides=(), **alterations) -> dic
 def test_the_example_config_maps_the_three_files_into_the_poses_frame():
     config = load_config(CONFIG)
     assert sorted(config.sensors) == ["encoder", "gps", "gyro"]
-    assert config.inputs["imu"].columns == {"gyro.wz": "gyro_down_radps"}
+    assert config.inputs["imu"].columns == {"gyro.wz": "gyro_down_radps", "gyro.acc_forward": "acc_fwd_mps2",
+                                            "gyro.pitch_rate": "gyro_right_radps"}
     assert config.inputs["imu"].scale == {"gyro.wz": -1.0}  # down (clockwise) to Kelly's counter-clockwise
     assert config.inputs["ublox"].columns == {"gps.lat": "lat_deg", "gps.lon": "lon_deg", "gps.height": "alt_m"}
     first = pd.read_csv(COMMA / "pose_ground_truth.csv", nrows=1)
@@ -119,24 +120,30 @@ def test_the_example_config_maps_the_three_files_into_the_poses_frame():
         first["lat_deg"][0], first["lon_deg"][0], first["height_m"][0])
 
 
+def offset_and_sigma(calibration: dict, sensor: str) -> tuple:
+    """The written ``sensors.<sensor>.time_offset_s`` and the sigma of its comment."""
+    text = calibration["text"][calibration["text"].index(f"[sensors.{sensor}]"):]
+    return calibration["document"]["sensors"][sensor]["time_offset_s"], comment_sigma(text, "time_offset_s")
+
+
 @needs_data
-def test_the_ublox_latency_is_estimated_against_the_can_speed(comma):
-    """The u-blox fixes are stamped about 0.1 s after the CAN speed's clock; against the pose as
-    the position sensor the CAN clock itself is 0.04 s ahead of the pose's."""
+def test_the_ublox_latency_is_estimated_on_the_imus_clock(comma):
+    """The CAN speed is timed against the IMU's accelerometer (its stamps about 0.025 s behind
+    the speed it gives), then the u-blox fixes against the CAN dead reckoning on the IMU's clock:
+    about 0.08 s late. With the pose as the position sensor (the pose is on the IMU's clock) the
+    fixes' offset left is within the accelerometer fit's 2 sigma of zero (it was -0.038 s against
+    the CAN clock)."""
     ublox, pose = comma["ublox"], comma["pose"]
-    offset = ublox["document"]["sensors"]["gps"]["time_offset_s"]
-    sigma = comment_sigma(ublox["text"], "time_offset_s")
-    pose_offset = pose["document"]["sensors"]["gps"]["time_offset_s"]
-    print(f"gps.time_offset_s {offset:+.4f} +- {sigma:.4f} s against the CAN clock; the pose's "
-          f"{pose_offset:+.4f} +- {comment_sigma(pose['text'], 'time_offset_s'):.4f} s")
-    assert -0.13 < offset < -0.07 and sigma < 0.01
-    assert -0.06 < pose_offset < -0.02
+    (encoder, encoder_sigma), (offset, sigma) = (offset_and_sigma(ublox, name) for name in ("encoder", "gps"))
+    pose_offset, pose_sigma = offset_and_sigma(pose, "gps")
+    print(f"encoder.time_offset_s {encoder:+.4f} +- {encoder_sigma:.4f} s against the IMU; gps.time_offset_s "
+          f"{offset:+.4f} +- {sigma:.4f} s; with the pose as gps {pose_offset:+.4f} +- {pose_sigma:.4f} s")
+    assert 0.0 < encoder < 0.05 and encoder >= 2.0 * encoder_sigma
+    assert offset == pytest.approx(-0.08, abs=0.02) and sigma < 0.01
+    assert abs(pose_offset) < 2.0 * encoder_sigma
 
 
 @needs_data
-@pytest.mark.xfail(strict=True, reason="RMS 0.62 m with the estimated latency (0.106 s against the CAN clock): "
-                                       "the CAN clock leads the pose's by 0.04 s (0.4 m along track at "
-                                       "17 m/s), and the u-blox sits 0.37 m west of the camera throughout")
 def test_rms_against_the_reference_pose_with_the_estimated_latency(comma):
     report = scored(comma, comma["ublox"]["out"], "all-gps")
     print(f"RMS {report['rms_m']:.3f} m, max {report['max_m']:.3f} m, coverage {report['coverage']:.3f}")

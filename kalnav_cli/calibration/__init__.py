@@ -20,7 +20,14 @@ compass, AHRS yaw  gyro heading turned to absolute yaw by the GPS         refere
 AHRS pitch, roll   the reference attitude at rest                         none: not determined
 time offsets       the fits above over time shifts (encoder and gyro      -
                    are the reference clocks)
+speed time offset  the gyro's IMU: forward acceleration and pitch rate    -
+                   (``imu``; :mod:`~kalnav_cli.calibration.acceleration`)
 =================  =====================================================  ========================
+
+With the gyro's IMU columns, each absolute speed sensor's time offset is fitted against the
+accelerometer first; when it is significant (MIN_OFFSET_SIGMAS) the sensor's readings are moved
+by it before every other fit, so the dead reckoning, and the GPS time offset fitted against it,
+are on the gyro's clock rather than the speed sensor's.
 
 Without a gyro, the first speed sensor's scale error and the first steering sensor's bias,
 scale and cubic come from the gyro-free odometry fit
@@ -37,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kalnav_cli.calibration.acceleration import speed_offset_vs_accelerometer
 from kalnav_cli.calibration.alignment import align
 from kalnav_cli.calibration.estimates import Calibration, Estimate, undetermined
 from kalnav_cli.calibration.heading import HARMONICS, deviation_fit
@@ -50,6 +58,7 @@ from kalnav_cli.calibration.motion import (
 )
 from kalnav_cli.calibration.observability import (
     ALIGN_WINDOW_S,
+    MIN_OFFSET_SIGMAS,
     MIN_SURVEY_POINTS,
     ODOMETRY_WINDOW_S,
     MIN_WINDOW_FIXES,
@@ -89,7 +98,7 @@ class SensorInfo:
 
 
 def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, reference=None,
-                       odometry_window_s: float = ODOMETRY_WINDOW_S) -> Calibration:
+                       odometry_window_s: float = ODOMETRY_WINDOW_S, imu=None) -> Calibration:
     """Fit every sensor's calibration the readings support.
 
     Parameters
@@ -110,6 +119,10 @@ def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, refere
     odometry_window_s : float
         Window length of the gyro-free odometry fit (s; :class:`~kalnav_cli.calibration.odometry.
         OdometryInputs` ``window_s``): the dead-reckoning horizon it is fitted for.
+    imu : dict of str -> ImuSeries, optional
+        Gyro name -> its IMU's forward acceleration and pitch rate
+        (:class:`~kalnav_cli.calibration.acceleration.ImuSeries`, on the gyro's clock). The first
+        gyro's times the absolute speed sensors (module docstring).
 
     Returns
     -------
@@ -125,7 +138,7 @@ def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, refere
     """
     if not odometry_window_s > 0:
         raise KalnavError(f"odometry window {odometry_window_s:g} s: must be positive")
-    signals = _Signals(_checked(readings, sensors), sensors, reference, wheelbase_m, odometry_window_s)
+    signals = _Signals(_checked(readings, sensors), sensors, reference, wheelbase_m, odometry_window_s, imu or {})
     estimates = tuple(estimate for name in sensors for estimate in signals.fit(name))
     return Calibration(estimates, signals.fitted)
 
@@ -146,7 +159,8 @@ def _checked(readings: dict, sensors: dict) -> dict:
 class _Signals:
     """The shared signals of a log (rest periods, heading, dead reckoning) and the fits."""
 
-    def __init__(self, readings: dict, sensors: dict, reference, wheelbase_m: float, odometry_window_s: float):
+    def __init__(self, readings: dict, sensors: dict, reference, wheelbase_m: float, odometry_window_s: float,
+                 imu: dict):
         self.readings, self.sensors, self.wheelbase_m = readings, sensors, wheelbase_m
         self.odometry_window_s = odometry_window_s
         self.reference = _reference_series(reference)
@@ -155,6 +169,7 @@ class _Signals:
             if len(readings.get(name, ((),))[0]) and info.type not in self.first:
                 self.first[info.type] = name
         self.speed_name = self.first.get("encoder", self.first.get("doppler"))
+        self.speed_offsets = self._speed_offsets(imu.get(self.first.get("gyro")))
         speed = self.series(self.speed_name, "v") if self.speed_name else self.reference.get("v")
         self.rest = rest_intervals(speed) if speed is not None else np.zeros((0, 2))
         self.rest_source = self.speed_name or "the reference speed"
@@ -186,10 +201,31 @@ class _Signals:
         ahrs = self.first.get("ahrs")
         self.pitch = self.series(ahrs, "pitch") if ahrs else self.reference.get("pitch")
 
+    def _speed_offsets(self, imu) -> dict:
+        """Absolute speed sensor -> its time offset against the first gyro's IMU ({} without one)."""
+        if imu is None:
+            return {}
+        return {name: speed_offset_vs_accelerometer(name, self.series(name, "v"), imu, self.first["gyro"])
+                for name, info in self.sensors.items() if self._absolute(name, info)}
+
+    def _absolute(self, name: str, info: SensorInfo) -> bool:
+        """Whether ``name`` has readings and is an absolute speed sensor (an encoder; a Doppler
+        without an encoder)."""
+        absolute = info.type == "encoder" or (info.type == "doppler" and "encoder" not in self.first)
+        return absolute and bool(len(self.readings.get(name, ((),))[0]))
+
+    def _timed(self, name: str) -> Series:
+        """Speed sensor ``name``'s readings, at times moved by its offset against the
+        accelerometer when that is significant (MIN_OFFSET_SIGMAS)."""
+        speed, timing = self.series(name, "v"), self.speed_offsets.get(name)
+        if timing is not None and timing.determined and abs(timing.value) >= MIN_OFFSET_SIGMAS * timing.sigma:
+            return Series(speed.t + timing.value, speed.values)
+        return speed
+
     def _speed(self, name: str) -> Series:
-        """The speed of the reference point from speed sensor ``name``: ``v = z - wz l`` at its
-        lateral offset ``l``, with the yaw rate (readings without a yaw rate left out)."""
-        speed, offset = self.series(name, "v"), self.sensors[name].lateral_offset_m
+        """The speed of the reference point from speed sensor ``name`` (:meth:`_timed`): ``v = z -
+        wz l`` at its lateral offset ``l``, with the yaw rate (readings without a yaw rate left out)."""
+        speed, offset = self._timed(name), self.sensors[name].lateral_offset_m
         if not offset or self.yaw_rate is None:
             return speed
         wz, valid = self.yaw_rate.at(speed.t)
@@ -239,8 +275,7 @@ class _Signals:
         self.alignments, self.missing = {}, {}
         window, min_fixes = (ALIGN_WINDOW_S, MIN_WINDOW_FIXES) if "gps" in self.first else (np.inf, MIN_SURVEY_POINTS)
         for name, info in self.sensors.items():
-            absolute = info.type == "encoder" or (info.type == "doppler" and "encoder" not in self.first)
-            if not absolute or not len(self.readings.get(name, ((),))[0]) or (self.odometry and name == self.speed_name):
+            if not self._absolute(name, info) or (self.odometry and name == self.speed_name):
                 continue
             if reason:
                 self.missing[name] = reason.format(name)
@@ -273,11 +308,12 @@ class _Signals:
             return []
         if kind == "gyro":
             return [rest_bias(name, "bias", self.series(name, "wz"), self.rest, self.rest_source, None, "gyro bias")]
+        timing = [self.speed_offsets[name]] if name in self.speed_offsets else []
         if name in self.alignments or name in self.missing or (self.odometry and name == self.speed_name):
-            return [self.scale(name)]
+            return [self.scale(name)] + timing
         if kind == "doppler":
             encoder = self.first["encoder"]
-            return scale_vs_speed(name, self.series(name, "v"), self.series(encoder, "v"), encoder, self.scale(encoder))
+            return scale_vs_speed(name, self.series(name, "v"), self._timed(encoder), encoder, self.scale(encoder))
         if kind == "steering":
             return self._steering(name)
         if kind == "compass":

@@ -83,6 +83,23 @@ LAG_HALF_SPAN_S = 0.25
 LAG_TOLERANCE_S = 1e-5
 #: A time offset with a larger sigma is reported as not determined (s).
 MAX_TIME_OFFSET_SIGMA_S = 0.05
+#: A fitted time offset is applied (written by kalnav calibrate; a speed sensor's offset against
+#: the accelerometer moves its readings before the other fits) only when it is at least this many
+#: sigmas from zero; one consistent with zero would only move the clock by the fit's noise.
+MIN_OFFSET_SIGMAS = 2.0
+
+# --- a speed sensor's clock against the accelerometer (calibration/acceleration.py) ------------
+#: Pass band of the zero-phase Butterworth filter applied alike to the speed and to the integrated
+#: accelerometer (Hz): below it the integral of the accelerometer's bias and of the pitch rate's
+#: bias (a grade error g d(theta)) drift; above it wheel speeds carry the drivetrain's oscillation
+#: and their quantisation. A pure delay passes any filter applied to both signals unchanged.
+ACCEL_BAND_HZ = (0.2, 1.0)
+#: Step of the uniform grid both signals are resampled to (s).
+ACCEL_GRID_S = 0.01
+#: Rows this close to the ends of a run of shared readings are left out: the filter's transient (s).
+ACCEL_EDGE_S = 5.0
+#: A run of shared readings (speed and IMU, no gap over MAX_INTERP_GAP_S) is used from this long (s).
+ACCEL_MIN_RUN_S = 20.0
 
 # --- fitting -----------------------------------------------------------------------------------
 #: Residuals beyond this many robust sigmas (1.4826 MAD) are outliers, left out of a fit.

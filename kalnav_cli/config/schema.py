@@ -407,9 +407,18 @@ _GPS_QUALITY = (
 )
 
 
+#: Columns a gyro reading may carry from its IMU ("gyro.<name>" in [inputs.<name>.columns]): the
+#: accelerometer's forward specific force (m/s^2, body y) and the pitch rate (rad/s, about body x,
+#: nose up positive). The filter does not use them; kalnav calibrate times the speed sensors
+#: against them (kalnav_cli.calibration.acceleration). They ride on the gyro's rows, so they are on
+#: the gyro's clock.
+GYRO_IMU_FIELDS = ("acc_forward", "pitch_rate")
+
+
 def quality_fields(type_name: str) -> tuple:
-    """The quality columns a sensor's readings may carry (a gps sensor's, else none)."""
-    return GPS_QUALITY_FIELDS if type_name == "gps" else ()
+    """The extra columns a sensor's readings may carry: a gps sensor's quality columns, a gyro's
+    IMU columns (:data:`GYRO_IMU_FIELDS`), else none."""
+    return {"gps": GPS_QUALITY_FIELDS, "gyro": GYRO_IMU_FIELDS}.get(type_name, ())
 
 
 def logged_fields(type_name: str, params) -> tuple:

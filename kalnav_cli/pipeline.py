@@ -289,6 +289,9 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
         raise KalnavError(f"{config.source}: no sensors are configured")
     read = read_replay_logs(log_paths, config, sort) if read is None else read
     log, nav_frame, low_quality = read.log, read.nav_frame, read.low_quality
+    # no reference left here to the file-order readings, which are dropped below once in event
+    # order (a 10-hour log's readings held twice were 190 MiB more at the peak)
+    del read
     if log.t.size == 0:
         found = "; ".join(log.warnings)
         raise KalnavError("no readings in " + ", ".join(str(p) for p in log_paths) + (f" ({found})" if found else ""))

@@ -16,7 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from kalnav_cli.config.schema import calibration_states
-from kalnav_cli.core.correlation import BLOCK_WIDTH, MODEL_NAMES, MODEL_STATES, block_row, model_parameters
+from kalnav_cli.core.correlation import (
+    BLOCK_MODEL, BLOCK_PARAMS, BLOCK_START, BLOCK_WIDTH, MODEL_NAMES, MODEL_STATES, block_row, model_parameters,
+    propagate_blocks, transition_terms,
+)
 from kalnav_cli.core.state import N_STATES
 from kalnav_cli.models.augment import AUG_BIAS, AUG_SCALE, no_augmentation
 from kalnav_cli.models.registry import SENSOR_TYPES
@@ -27,6 +30,10 @@ _TO_SI = {"fraction": (1.0, "1"), "m/s": (1.0, "m/s"), "m": (1.0, "m"), "deg": (
           "deg/s": (math.pi / 180.0, "rad/s")}
 
 #: How a state of each user unit is shown in summaries and plots: factor from SI and unit.
+#: A calibration state that ends more than this many of its model's sigmas from its prior gets a
+#: warning (the two-sided 0.997 point of a normal, as the gates'): :meth:`Augmentation.warnings`.
+PRIOR_Z_WARNING = 3.0
+
 _DISPLAY = {"fraction": (100.0, "%"), "m/s": (1.0, "m/s"), "m": (1.0, "m"), "deg": (180.0 / math.pi, "deg"),
             "deg/s": (180.0 / math.pi, "deg/s")}
 
@@ -104,23 +111,57 @@ class Augmentation:
         P[N_STATES:, N_STATES:] = self.P0
         return np.concatenate([x0, self.x0]), P
 
-    def estimates(self, x, P) -> dict:
-        """The calibration states of a state ``x`` (n,) with covariance ``P`` (n, n), in their
-        display units: name -> ``value``, ``sigma``, ``initial``, ``initial_sigma``, ``unit``,
-        ``scale_from_si`` (the factor from the tables' SI values to ``unit``), ``model`` and
-        ``sigma_ratio`` (final over initial sigma: near 1 when the log did not determine the
-        state)."""
+    def open_loop(self, span_s: float):
+        """Mean (m,) and covariance (m, m) of the calibration states after ``span_s`` seconds
+        without a reading: where their correlation models alone let them go from the prior
+        (SPEC 7; ``x <- Phi x``, ``P <- Phi P Phi^T + Qd`` per block)."""
+        n = N_STATES + len(self.states)
+        P = np.zeros((n, n))
+        P[N_STATES:, N_STATES:] = self.P0
+        propagate_blocks(P, span_s, self.blocks)
+        x = self.x0.copy()
+        for row in self.blocks:
+            model, a = int(row[BLOCK_MODEL]), int(row[BLOCK_START]) - N_STATES
+            phi00, phi01, phi11 = transition_terms(model, row[BLOCK_PARAMS:], span_s)
+            if MODEL_STATES[model] == 2:
+                x[a], x[a + 1] = phi00 * x[a] + phi01 * x[a + 1], phi11 * x[a + 1]
+            else:
+                x[a] = phi00 * x[a]
+        return x, P[N_STATES:, N_STATES:]
+
+    def estimates(self, x, P, span_s: float) -> dict:
+        """The calibration states of a state ``x`` (n,) with covariance ``P`` (n, n) at the end
+        of a run of ``span_s`` seconds, in their display units: name -> ``value``, ``sigma``,
+        ``initial``, ``initial_sigma``, ``unit``, ``scale_from_si`` (the factor from the tables'
+        SI values to ``unit``), ``model``, ``sigma_ratio`` (final over initial sigma: near 1
+        when the log did not determine the state) and ``prior_z``: how many of the model's own
+        sigmas the value ended from where the model alone would have it
+        (:meth:`open_loop`; beyond :data:`PRIOR_Z_WARNING` a warning, :meth:`warnings`)."""
+        mean, cov = self.open_loop(span_s)
         out = {}
         for i, state in enumerate(self.states):
             k = N_STATES + i
             sigma = math.sqrt(max(P[k, k], 0.0))
             sigma0 = math.sqrt(self.P0[i, i])
             f = state.display_factor
+            # z = (x - x_open) / sigma_open
+            prior_z = (x[k] - mean[i]) / math.sqrt(cov[i, i]) if cov[i, i] > 0.0 else 0.0
             out[state.name] = {"value": float(x[k] * f), "sigma": sigma * f, "initial": float(self.x0[i] * f),
                                "initial_sigma": sigma0 * f, "unit": state.display_unit, "scale_from_si": f,
                                "model": state.model,
-                               "sigma_ratio": sigma / sigma0}
+                               "sigma_ratio": sigma / sigma0, "prior_z": float(prior_z)}
         return out
+
+    @staticmethod
+    def warnings(estimates: dict) -> list:
+        """A warning for each state of ``estimates`` (:meth:`estimates`) that ended beyond
+        :data:`PRIOR_Z_WARNING` of its model's sigmas from its prior: the prior or the model is
+        wrong, or the log does not determine the state and the extended filter walked it (a
+        state no reading ties down can drift as the linearisation turns with the vehicle)."""
+        return [f"calibration state {name} ended at {e['value']:.4g} {e['unit']}, {e['prior_z']:+.1f} sigmas of its "
+                f"{e['model']} model from its prior {e['initial']:.4g} {e['unit']}: check the prior and the model, "
+                "or whether the log determines it"
+                for name, e in estimates.items() if abs(e["prior_z"]) > PRIOR_Z_WARNING]
 
 
 def build_augmentation(sensors, sensor_names) -> Augmentation:

@@ -456,7 +456,9 @@ def _run(prepared, config, command_line, progress, emit):
     notes = run_notes(prepared)
     summary.update(notes)
     if prepared.augmentation.states:
-        summary["calibration_states"] = prepared.augmentation.estimates(out["final_x"], out["final_P"])
+        summary["calibration_states"] = prepared.augmentation.estimates(out["final_x"], out["final_P"],
+                                                                        summary["duration_s"])
+        summary["warnings"] += Augmentation.warnings(summary["calibration_states"])
     summary["health"] = assess_health(summary, residuals, config.health)
     manifest = build_manifest(config, log, command_line, prepared.nav_frame) | notes
     return summary, manifest

@@ -4,6 +4,7 @@ differences over the whole registry, the augmented covariance propagation agains
 state tables, the output tables and summary, and the consistency of the estimates over seeded
 drives."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,6 +14,7 @@ from test_core_kinematics import random_states
 from test_correlation import PARAMS
 from test_models import EXAMPLE_PARAMS, WHEELBASE_M
 
+from kalnav_cli.augmentation import PRIOR_Z_WARNING, build_augmentation
 from kalnav_cli.config import load_config
 from kalnav_cli.core.angles import wrap
 from kalnav_cli.core.chi2 import chi2_quantile
@@ -305,3 +307,38 @@ def test_the_effective_config_with_calibration_states_loads_back_equal(tmp_path)
                                                                      "sigma": 0.1}
     assert dict(config.sensors["compass"].states["bias"]) == {"model": "gauss_markov", "initial": 0.0, "sigma": 5.0,
                                                               "tau_s": 60.0}
+
+
+def test_open_loop_is_each_models_own_spread_over_the_span():
+    config = load_config(None, ["sensors.encoder.states.scale_error.sigma=0.02",
+                                "sensors.compass.states.bias.model=\"random_walk\"", "sensors.compass.states.bias.sigma=1",
+                                "sensors.compass.states.bias.psd=0.5",
+                                "sensors.gyro.states.bias.model=\"gauss_markov\"", "sensors.gyro.states.bias.sigma=0.3",
+                                "sensors.gyro.states.bias.tau_s=50"])
+    augmentation = build_augmentation(config.sensors, tuple(config.sensors))
+    x0 = augmentation.x0.copy()
+    names = augmentation.names
+    augmentation = dataclasses.replace(augmentation, x0=np.where(np.array(names) == "gyro.bias_wz", 0.004, x0))
+    mean, cov = augmentation.open_loop(100.0)
+    sigma = {name: math.sqrt(cov[i, i]) for i, name in enumerate(names)}
+    at = {name: mean[i] for i, name in enumerate(names)}
+    assert sigma["encoder.scale_error"] == pytest.approx(0.02)  # a random constant keeps its prior
+    # random walk: sigma^2 + psd T (deg^2, deg^2/s as typed)
+    assert math.degrees(sigma["compass.bias_yaw"]) == pytest.approx(math.sqrt(1.0 + 0.5 * 100.0))
+    # Gauss-Markov from its stationary sigma: the sigma stays, the mean decays by exp(-T / tau)
+    assert math.degrees(sigma["gyro.bias_wz"]) == pytest.approx(0.3)
+    assert at["gyro.bias_wz"] == pytest.approx(0.004 * math.exp(-100.0 / 50.0))
+
+
+def test_a_calibration_state_far_from_what_its_model_allows_is_warned_about(short_log):
+    # the simulated encoder reads 3 % high: a prior of 0.1 % is wrong, 10 % is not
+    tight = replay([short_log], overrides=["sensors.encoder.states.scale_error.sigma=0.001"]).summary
+    loose = replay([short_log], overrides=["sensors.encoder.states.scale_error.sigma=0.1"]).summary
+    z = tight["calibration_states"]["encoder.scale_error"]["prior_z"]
+    assert z > PRIOR_Z_WARNING
+    assert [w for w in tight["warnings"] if w.startswith("calibration state encoder.scale_error ended at")] == [
+        f"calibration state encoder.scale_error ended at {tight['calibration_states']['encoder.scale_error']['value']:.4g}"
+        f" %, {z:+.1f} sigmas of its random_constant model from its prior 0 %: check the prior and the model, or "
+        "whether the log determines it"]
+    assert abs(loose["calibration_states"]["encoder.scale_error"]["prior_z"]) < 1.0
+    assert not any(w.startswith("calibration state") for w in loose["warnings"])

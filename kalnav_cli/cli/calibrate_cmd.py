@@ -39,8 +39,12 @@ def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, aug
     for warning in run.calibration.warnings:
         click.echo(f"kalnav calibrate: warning: {warning}", err=True)
     if run.filter is not None:
+        from kalnav_cli.augmentation import Augmentation
+
         for name, e in run.filter.estimates.items():
             click.echo(f"kalnav calibrate: filter: {name} = {e['value']:.4g} +- {e['sigma']:.2g} {e['unit']}")
+        for warning in Augmentation.warnings(run.filter.estimates):
+            click.echo(f"kalnav calibrate: warning: filter: {warning}", err=True)
     if report_dir:
         click.echo(f"kalnav calibrate: report in {write_report(run, report_dir, force=force)}")
     click.echo(f"kalnav calibrate: {determined} of {len(estimates)} parameters determined; wrote {path}")

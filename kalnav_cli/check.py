@@ -424,8 +424,16 @@ def _difference(what, baseline_si, run_si, tolerance: Tolerance, display: tuple)
 
 
 def _interpolated(t, t_run, values, angle: bool):
-    """A run column at times ``t``; angles are unwrapped first, so no false +-pi jumps appear."""
-    return np.interp(t, t_run, np.unwrap(values) if angle else values)
+    """A run column at times ``t``; angles are unwrapped first, so no false +-pi jumps appear,
+    and taken as they are at the run's own times (a round trip through the unwrapped series,
+    ``v + 2 pi k``, would round them by up to 1e-15 rad)."""
+    if not angle:
+        return np.interp(t, t_run, values)
+    out = np.interp(t, t_run, np.unwrap(values))
+    i = np.minimum(np.searchsorted(t_run, t), len(t_run) - 1)
+    own = t_run[i] == t
+    out[own] = values[i[own]]
+    return out
 
 
 def _compare_states(base: dict, run: dict, tolerances: dict) -> tuple:

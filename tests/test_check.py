@@ -10,7 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from kalnav_cli.check import (
-    BASELINE_FILES, DEFAULT_TOLERANCES, compare_run, decimated_rows, load_tolerances, read_baseline,
+    ANGLE_STATES, BASELINE_FILES, STATE_COLUMNS, _compare_states, DEFAULT_TOLERANCES, compare_run, decimated_rows, load_tolerances, read_baseline,
 )
 from kalnav_cli.cli.main import cli
 from kalnav_cli.errors import ConfigError
@@ -219,3 +219,23 @@ def test_the_committed_sample_baselines_are_small_and_made_from_the_sample_logs(
                       "sha256": file_sha256(REPO / "sample_logs" / name / "log.parquet")}
     assert golden["accuracy"]["truth_sha256"] == file_sha256(REPO / "sample_logs" / name / "truth.parquet")
     assert states["t"][-1] == golden["summary"]["t_end_s"]
+
+
+def test_identical_states_across_the_yaw_wrap_compare_as_unmoved():
+    # yaw crossing +-pi: the run's unwrapped series is 2 pi off its own values after the crossing,
+    # and a difference taken through it was rounded (5.7e-14 deg on the urban sample)
+    t = np.arange(0.0, 60.0, 0.1)
+    run = {name: np.full(t.size, 0.1) for name in STATE_COLUMNS} | {"t": t}
+    # 0.7 rad/s: the yaw crosses +-pi 6 times (the unwrapped differences were off by 3.6e-15 rad)
+    run["yaw"] = np.angle(np.exp(1j * (3.0 + 0.7 * t)))
+    run["roll"] = np.angle(np.exp(1j * (-3.1 - 1.3 * t)))
+    keep = decimated_rows(t)
+    base = {name: values[keep] for name, values in run.items()}
+    assert np.sum(np.abs(np.diff(base["yaw"])) > np.pi) >= 5 and "yaw" in ANGLE_STATES  # the crossings
+    problems, differences = _compare_states(base, run, load_tolerances())
+    assert problems == [] and differences == []
+    # a real move is still seen, at its size
+    moved = {**run, "yaw": np.angle(np.exp(1j * (run["yaw"] + 1e-3)))}
+    _, differences = _compare_states(base, moved, load_tolerances())
+    assert [d.what.split(" at ")[0] for d in differences] == ["states.yaw"]
+    assert differences[0].run - differences[0].baseline == pytest.approx(np.degrees(1e-3), rel=1e-6)

@@ -2,6 +2,13 @@
 
 Plain in-place functions over NumPy arrays and floats, compiled with the replay loop. Products
 with F and H skip their zero entries: F has 16 non-zeros of 64, a measurement row one to four.
+
+Each step has a branch for the 8-state filter that tests every dimension its arrays are indexed
+by (``P.shape[1]`` too, not only ``P.shape[0]``): inside it the compiler knows the row strides
+are the constant 8, so every ``P[i, j]`` is a fixed offset from one base address and the
+unrolled loops need no stride arithmetic (measured on the bench log with the row-wise
+:func:`project`: the loop about 10 % faster, together with the loop's ``noalias``,
+:func:`~kalnav_cli.core.jit.jit_loop`).
 """
 
 import math
@@ -136,11 +143,13 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
     # P <- Phi P, then the upper triangle of P <- (Phi P) Phi^T (the same pass on the
     # transposed view), mirrored; on the calibration states' rows and columns (after the 8
     # vehicle states) Phi is the identity here
-    if P.shape[0] == N_STATES:
-        _phi_p_phi_t(F, P, dt, N_STATES)  # a constant: the 8-state filter's loops unrolled
+    if P.shape[0] == N_STATES and P.shape[1] == N_STATES:
+        # constant shapes: the 8-state filter's loops unrolled (module docstring)
+        _phi_p_phi_t(F, P, dt, N_STATES)
+        add_process_noise(P, R, Om, q_body, dt)
     else:
         _phi_p_phi_t(F, P, dt, P.shape[0])
-    add_process_noise(P, R, Om, q_body, dt)
+        add_process_noise(P, R, Om, q_body, dt)
     return trig
 
 
@@ -165,8 +174,8 @@ def project(P, H, ph):
     ph : numpy.ndarray, shape (n,)
         Filled in place.
     """
-    if P.shape[0] == N_STATES:
-        return _project(P, H, ph, N_STATES)  # a constant: the 8-state filter's loops unrolled
+    if P.shape[0] == N_STATES and P.shape[1] == N_STATES:
+        return _project(P, H, ph, N_STATES)  # constant shapes: loops unrolled (module docstring)
     return _project(P, H, ph, P.shape[0])
 
 
@@ -175,11 +184,13 @@ def _project(P, H, ph, n):
     """:func:`project` over the first ``n`` states."""
     for i in range(n):
         ph[i] = 0.0
+    # ph = sum_k H_k P[k, :]: P is exactly symmetric, so its rows serve for its columns, and a
+    # row is contiguous (the products and their order are those of P[:, k])
     for k in range(n):
         h = H[k]
         if h != 0.0:
             for i in range(n):
-                ph[i] += P[i, k] * h
+                ph[i] += P[k, i] * h
     hph = 0.0
     for k in range(n):
         hph += H[k] * ph[k]
@@ -220,8 +231,8 @@ def decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m):
         The joint NIS ``sum nu_i^2 / S_i = nu^T (H P H^T + R)^-1 nu``; NaN when an ``S_i`` is not
         positive and finite or an innovation is not finite (nothing can be applied).
     """
-    if H_rows.shape[1] == N_STATES:
-        return _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, N_STATES)  # loops unrolled
+    if H_rows.shape[1] == N_STATES and ph_rows.shape[1] == N_STATES:
+        return _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, N_STATES)  # constant shapes
     return _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, H_rows.shape[1])
 
 
@@ -272,8 +283,8 @@ def apply_components(x, P, ph_rows, innovations, S_seq, m):
         As :func:`decorrelate` left them.
     m : int
     """
-    if x.shape[0] == N_STATES:
-        _apply_components(x, P, ph_rows, innovations, S_seq, m, N_STATES)  # loops unrolled
+    if x.shape[0] == N_STATES and P.shape[1] == N_STATES and ph_rows.shape[1] == N_STATES:
+        _apply_components(x, P, ph_rows, innovations, S_seq, m, N_STATES)  # constant shapes
     else:
         _apply_components(x, P, ph_rows, innovations, S_seq, m, x.shape[0])
 

@@ -50,6 +50,28 @@ def _cache_dir() -> str:
 numba.config.CACHE_DIR = _cache_dir()
 
 
+def _noalias_option() -> dict:
+    """The decorator option that compiles a function's array arguments as ``noalias``, or none.
+
+    Numba's compiler has the flag (``Flags.noalias``: LLVM's ``noalias`` on every pointer
+    argument, which numba's own parallel lowering sets when it has proved the arrays distinct),
+    but its decorators do not expose it (numba PR 9108 proposed that and was left). This maps a
+    private option name onto the flag. Where a numba release lacks the parts, nothing is mapped
+    and the loop compiles as before: same results, slower.
+    """
+    try:
+        from numba.core.cpu import CPUTargetOptions
+        from numba.core.options import TargetOptions
+    except ImportError:
+        return {}
+    if not hasattr(CPUTargetOptions, "_kalnav_noalias"):
+        CPUTargetOptions._kalnav_noalias = TargetOptions.Mapping("noalias")
+    return {"_kalnav_noalias": True}
+
+
+_NOALIAS = _noalias_option()
+
+
 def jit(func):
     """Compile ``func`` in nopython mode with caching; the plain function under NUMBA_DISABLE_JIT.
 
@@ -84,5 +106,13 @@ def jit_loop(func):
     (every scratch buffer is made by the caller; models work on scalars and tuples) or copy one
     by slice assignment; numba rejects such code at compile time ("NRT required but not
     enabled"). Functions the loop calls, cold ones too, are compiled under the same option.
+
+    The loop's array arguments are declared ``noalias`` (:func:`_noalias_option`): no two of
+    them share memory, which :func:`~kalnav_cli.replay.engine.run_filter` guarantees (each is an
+    array of its own or a buffer of its own), so the compiler may keep values in registers
+    across stores into another array and vectorise the updates of P. Measured on the 1-hour
+    bench log: the loop about 5 % faster. A caller that passed overlapping arrays would get
+    undefined results; ``tests/test_compiled.py`` compares the compiled loop with the same
+    source run as Python.
     """
-    return numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)(func)
+    return numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, **_NOALIAS)(func)

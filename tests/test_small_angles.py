@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from kalnav_cli.core.angles import SERIES_LIMIT_RAD, atan_small, sin_cos, sin_cos_small, wrap
+from kalnav_cli.core.angles import SERIES_LIMIT_RAD, asin_small, sin_cos, sin_cos_small, wrap
 from kalnav_cli.core.ekf import predict, predict_work
 from kalnav_cli.core.rotation import (
-    attitude_memo, attitude_trig, attitude_trig_near, euler_after_turn, euler_from_entries, remember_attitude,
-    rotation_nav_body,
+    UNIT_SCALE_TOLERANCE, _unit_scale, attitude_memo, attitude_trig, attitude_trig_near, euler_after_turn,
+    euler_from_entries, remember_attitude, rotation_nav_body,
 )
 from kalnav_cli.core.state import PITCH, ROLL, YAW
 
@@ -25,7 +25,7 @@ def test_series_equal_libm_to_rounding_within_their_limit():
         s, c = sin_cos_small(d)
         assert s == pytest.approx(math.sin(d), rel=4e-16, abs=1e-300)
         assert c == pytest.approx(math.cos(d), rel=4e-16)
-        assert atan_small(d) == pytest.approx(math.atan(d), rel=4e-16, abs=1e-300)
+        assert asin_small(d) == pytest.approx(math.asin(d), rel=4e-16, abs=1e-300)
 
 
 @pytest.mark.parametrize("a", [0.0, 3e-3, -SERIES_LIMIT_RAD, 1.5 * SERIES_LIMIT_RAD, -2.0, 3.1])
@@ -36,6 +36,14 @@ def test_sin_cos_takes_the_series_inside_the_limit_and_libm_outside(a):
         np.testing.assert_allclose(sin_cos(a), want, rtol=4e-16)
     else:
         assert sin_cos(a) == want
+
+
+@pytest.mark.parametrize("q", [1.0, 1.0 + 2e-16, 1.0 - 5e-9, 1.0 + 1e-8, 1.0 + 1.0001e-8, 0.81, 1.44])
+def test_unit_scale_is_one_over_the_root_to_rounding(q):
+    # the Newton step from 1 within the tolerance, libm beyond
+    assert _unit_scale(q) == pytest.approx(1.0 / math.sqrt(q), rel=1.2e-16)
+    if abs(q - 1.0) > UNIT_SCALE_TOLERANCE:
+        assert _unit_scale(q) == 1.0 / math.sqrt(q)
 
 
 def random_attitudes(n, seed):

@@ -40,10 +40,10 @@ def wrap_scalar(angle_rad):
 SERIES_LIMIT_RAD = 1e-2
 
 # Taylor coefficients: sin d = d + d^3 (S3 + d^2 (S5 + ...)), cos d = 1 + d^2 (C2 + d^2 (C4 + ...)),
-# atan t = t + t^3 (A3 + t^2 (A5 + ...))
+# asin s = s + s^3 (B3 + s^2 (B5 + ...))
 S3, S5, S7, S9 = -1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362880.0
 C2, C4, C6, C8, C10 = -0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40320.0, -1.0 / 3628800.0
-A3, A5, A7, A9, A11 = -1.0 / 3.0, 1.0 / 5.0, -1.0 / 7.0, 1.0 / 9.0, -1.0 / 11.0
+B3, B5, B7, B9 = 1.0 / 6.0, 3.0 / 40.0, 5.0 / 112.0, 35.0 / 1152.0
 
 
 @jit
@@ -67,8 +67,9 @@ def sin_cos(a):
 
 
 @jit
-def atan_small(t):
-    """``atan t`` of ``|t| <= SERIES_LIMIT_RAD`` by its series (to t^11)."""
-    t2 = t * t
-    # atan t = t - t^3/3 + t^5/5 - t^7/7 + t^9/9 - t^11/11
-    return t + t * t2 * (A3 + t2 * (A5 + t2 * (A7 + t2 * (A9 + t2 * A11))))
+def asin_small(s):
+    """``asin s`` of ``|s| <= SERIES_LIMIT_RAD`` by its series (to s^9; the first term dropped,
+    63 s^11 / 2816, is below 3e-24 of the result there)."""
+    s2 = s * s
+    # asin s = s + s^3/6 + 3 s^5/40 + 5 s^7/112 + 35 s^9/1152
+    return s + s * s2 * (B3 + s2 * (B5 + s2 * (B7 + s2 * B9)))

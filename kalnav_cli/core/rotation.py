@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from kalnav_cli.core.angles import SERIES_LIMIT_RAD, atan_small, sin_cos_small, wrap_scalar
+from kalnav_cli.core.angles import SERIES_LIMIT_RAD, asin_small, sin_cos_small, wrap_scalar
 from kalnav_cli.core.jit import jit
 
 #: Size of an attitude memo (:func:`attitude_trig_near`): pitch, roll, yaw, then their
@@ -113,6 +113,20 @@ def euler_from_entries(r20, r21, r22, r01, r11):
     return pitch, roll, yaw
 
 
+#: Largest ``|q - 1|`` for which :func:`_unit_scale` takes the Newton step: its error
+#: ``3/8 (q - 1)^2`` is then below 4e-17, under half a unit in the last place of 1.
+UNIT_SCALE_TOLERANCE = 1e-8
+
+
+@jit
+def _unit_scale(q):
+    """``1 / sqrt(q)`` of a squared length ``q`` that is 1 but for rounding: one Newton step
+    from 1, ``(3 - q) / 2``, within :data:`UNIT_SCALE_TOLERANCE`; libm beyond."""
+    if abs(q - 1.0) <= UNIT_SCALE_TOLERANCE:
+        return 0.5 * (3.0 - q)
+    return 1.0 / math.sqrt(q)
+
+
 @jit
 def euler_after_turn(r20, r21, r22, r01, r11, pitch, roll, yaw, trig, memo):
     """(pitch, roll, yaw) of a rotation a small turn away from the attitude ``(pitch, roll,
@@ -126,18 +140,23 @@ def euler_after_turn(r20, r21, r22, r01, r11, pitch, roll, yaw, trig, memo):
         (cth, sth) ~ (sqrt(R[0,1]^2 + R[1,1]^2), R[2,1]),  (cps, sps) ~ (R[1,1], -R[0,1]),
         (cph, sph) ~ (R[2,2], -R[2,0])
 
-    and each angle moves by ``atan((s1 c0 - c1 s0) / (c1 c0 + s1 s0))``, its series when that is
-    within ``SERIES_LIMIT_RAD`` for all three; the new attitude and its trig go into ``memo``
-    (:func:`attitude_trig_near`). Larger turns (or a pitch at +-90 deg) take
-    :func:`euler_from_entries` and empty the memo.
+    The pitch pair is column 1 of R and the roll pair ``cth`` times row 2 without its middle
+    entry, so their squared lengths are 1 and ``cth^2`` but for rounding: their scales are one
+    Newton step of ``1/sqrt(q)`` from 1 (:func:`_unit_scale`), and the only division and root
+    left are ``1 / cth`` and ``cth`` itself. Each angle then moves by ``asin(s1 c0 - c1 s0)``
+    (the sine of the difference of two unit pairs), its series when that is within
+    ``SERIES_LIMIT_RAD`` for all three (with ``c1 c0 + s1 s0 > 0``); the new attitude and its
+    trig go into ``memo`` (:func:`attitude_trig_near`). Larger turns (or a pitch at +-90 deg)
+    take :func:`euler_from_entries` and empty the memo.
     """
     # each pair scaled to unit length, so that rounding cannot build up in the memo
-    cth_r = math.sqrt(r01 * r01 + r11 * r11)
-    inv_pitch = 1.0 / math.sqrt(cth_r * cth_r + r21 * r21)
+    cth_sq = r01 * r01 + r11 * r11
+    cth_r = math.sqrt(cth_sq)
+    inv_pitch = _unit_scale(cth_sq + r21 * r21)
     cth_new, sth_new = cth_r * inv_pitch, r21 * inv_pitch
     inv_yaw = 1.0 / cth_r
     sps_new, cps_new = -r01 * inv_yaw, r11 * inv_yaw
-    inv_roll = 1.0 / math.sqrt(r20 * r20 + r22 * r22)
+    inv_roll = inv_yaw * _unit_scale((r20 * r20 + r22 * r22) * inv_yaw * inv_yaw)
     sph_new, cph_new = -r20 * inv_roll, r22 * inv_roll
     cth, sth, cph, sph, cps, sps = trig
     # sin and cos of (new - old), each angle
@@ -146,9 +165,9 @@ def euler_after_turn(r20, r21, r22, r01, r11, pitch, roll, yaw, trig, memo):
     num_yaw, den_yaw = sps_new * cps - cps_new * sps, cps_new * cps + sps_new * sps
     if (abs(num_pitch) <= SERIES_LIMIT_RAD * den_pitch and abs(num_roll) <= SERIES_LIMIT_RAD * den_roll
             and abs(num_yaw) <= SERIES_LIMIT_RAD * den_yaw):
-        pitch_new = pitch + atan_small(num_pitch / den_pitch)
-        roll_new = wrap_scalar(roll + atan_small(num_roll / den_roll))
-        yaw_new = wrap_scalar(yaw + atan_small(num_yaw / den_yaw))
+        pitch_new = pitch + asin_small(num_pitch)
+        roll_new = wrap_scalar(roll + asin_small(num_roll))
+        yaw_new = wrap_scalar(yaw + asin_small(num_yaw))
         remember_attitude(memo, pitch_new, roll_new, yaw_new, (cth_new, sth_new, cph_new, sph_new, cps_new, sps_new))
         return pitch_new, roll_new, yaw_new
     memo[0] = np.nan

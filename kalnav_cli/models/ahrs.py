@@ -19,6 +19,7 @@ from kalnav_cli.core.angles import wrap
 from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import PITCH
 from kalnav_cli.models.correction import DEVIATION_TERMS, deviation_parameters, in_range, true_yaw
+from kalnav_cli.models.rows import clear_row
 
 SIGMA, YAW_FACTOR, BIAS_PITCH, BIAS_ROLL, BIAS_YAW, DEVIATION = range(6)
 
@@ -63,6 +64,6 @@ def predict(x, params, component):
 @jit
 def jacobian(x, params, component, H):
     """Unit row on the measured angle; fills ``H``, shape (8,)."""
-    H[:] = 0.0
+    clear_row(H)
     H[_FIRST_STATE + component] = 1.0
 

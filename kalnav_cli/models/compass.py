@@ -19,6 +19,7 @@ from kalnav_cli.core.angles import wrap
 from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import YAW
 from kalnav_cli.models.correction import DEVIATION_TERMS, deviation_parameters, true_yaw
+from kalnav_cli.models.rows import clear_row
 
 SIGMA, HEADING_INPUT, DECLINATION, BIAS, DEVIATION = range(5)
 
@@ -57,6 +58,6 @@ def predict(x, params, component):
 @jit
 def jacobian(x, params, component, H):
     """``H = e_yaw``; fills ``H``, shape (8,)."""
-    H[:] = 0.0
+    clear_row(H)
     H[YAW] = 1.0
 

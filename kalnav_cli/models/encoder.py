@@ -18,6 +18,7 @@ import numpy as np
 
 from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import V, WZ
+from kalnav_cli.models.rows import clear_row
 
 #: Parameter slots; the Doppler's vector starts with the same four (it shares predict and jacobian).
 SIGMA_MIN, SCALE_FACTOR, SCALE_ERROR, LATERAL_OFFSET = range(4)
@@ -54,7 +55,7 @@ def predict(x, params, component):
 @jit
 def jacobian(x, params, component, H):
     """``H = e_v + l e_wz``; fills ``H``, shape (8,)."""
-    H[:] = 0.0
+    clear_row(H)
     H[V] = 1.0
     H[WZ] = params[LATERAL_OFFSET]
 

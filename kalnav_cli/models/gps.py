@@ -17,6 +17,7 @@ import numpy as np
 from kalnav_cli.core.jit import jit
 from kalnav_cli.core.rotation import attitude_trig, euler_axes_entries, rotation_entries
 from kalnav_cli.core.state import PITCH, ROLL, X, YAW
+from kalnav_cli.models.rows import clear_row
 
 SIGMA_X, SIGMA_Y, SIGMA_Z, LEVER_X, LEVER_Y, LEVER_Z, BIAS_X, BIAS_Y, BIAS_Z = range(9)
 
@@ -73,7 +74,7 @@ def jacobian(x, params, component, H):
     lever_nav = _lever_arm_nav(trig, params)
     cth, sth, _, _, cps, sps = trig
     u_theta, u_phi, u_psi = euler_axes_entries(cth, sth, cps, sps)
-    H[:] = 0.0
+    clear_row(H)
     H[X + component] = 1.0
     H[PITCH] = _cross(u_theta, lever_nav)[component]
     H[ROLL] = _cross(u_phi, lever_nav)[component]

@@ -10,6 +10,7 @@ import numpy as np
 
 from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import WZ
+from kalnav_cli.models.rows import clear_row
 
 SIGMA, BIAS = range(2)
 
@@ -43,6 +44,6 @@ def predict(x, params, component):
 @jit
 def jacobian(x, params, component, H):
     """``H = e_wz``; fills ``H``, shape (8,)."""
-    H[:] = 0.0
+    clear_row(H)
     H[WZ] = 1.0
 

@@ -25,6 +25,7 @@ from kalnav_cli.core.angles import wrap
 from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import V, WZ
 from kalnav_cli.models.correction import newton
+from kalnav_cli.models.rows import clear_row
 
 SIGMA, RATIO, MIN_SPEED, WHEELBASE, BIAS, SCALE_ERROR, CUBIC = range(7)
 
@@ -72,7 +73,7 @@ def jacobian(x, params, component, H):
     L = params[WHEELBASE]
     v, wz = x[V], x[WZ]
     denom = v * v + L * L * wz * wz
-    H[:] = 0.0
+    clear_row(H)
     H[V] = -L * wz / denom
     H[WZ] = L * v / denom
 

@@ -46,6 +46,22 @@ def model_vector(type_name, params):
 
 
 @pytest.mark.parametrize("type_name", sorted(SENSOR_TYPES))
+@pytest.mark.parametrize("n", [N_STATES, N_STATES + 3])
+def test_every_model_clears_a_used_row_of_any_length(type_name, n):
+    # the loop reuses its Jacobian rows: a model must overwrite every entry, 8 states or more
+    # (models/rows.py: constant-length stores for 8, the slice beyond)
+    st = SENSOR_TYPES[type_name]
+    params = sensor_parameters(type_name, EXAMPLE_PARAMS[type_name], WHEELBASE_M)
+    x = random_states(1, seed=3)[0]
+    x[V] = 5.0
+    for c in range(st.dim):
+        clean, dirty = np.zeros(N_STATES), np.full(n, np.nan)
+        assert measure(st.code, c, x, params, dirty) == measure(st.code, c, x, params, clean)
+        np.testing.assert_array_equal(dirty[:N_STATES], clean)
+        np.testing.assert_array_equal(dirty[N_STATES:], 0.0)
+
+
+@pytest.mark.parametrize("type_name", sorted(SENSOR_TYPES))
 @pytest.mark.parametrize("x", random_states(16, seed=7))
 def test_measurement_jacobian_matches_central_differences(type_name, x):
     st = SENSOR_TYPES[type_name]

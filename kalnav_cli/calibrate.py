@@ -483,20 +483,9 @@ def _filter_markdown(estimates: "FilterEstimates | None") -> list:
     return lines
 
 
-def write_report(run: CalibrationRun, report_dir, force=False) -> Path:
-    """report.md and the PNG figures into ``report_dir`` (:func:`~kalnav_cli.io.write_run`: atomic,
-    an existing non-empty folder only with ``force``)."""
-    from kalnav_cli.plots import calibration as plots  # matplotlib only when a report is made
-
-    images = {}
-    for name, arrays in run.figures["steering"].items():
-        images[f"steering_{name}.png"] = plots.steering_figure(name, arrays)
-    for name, arrays in run.figures["heading"].items():
-        images[f"heading_{name}.png"] = plots.heading_figure(name, arrays)
-    for name, arrays in run.figures["speed_windows"].items():
-        images[f"speed_windows_{name}.png"] = plots.speed_windows_figure(name, arrays)
-    if run.filter is not None:
-        images["calibration_states.png"] = plots.filter_states_figure(run.filter.t, run.filter.tracks,
-                                                                      run.filter.estimates)
+def write_report(run: CalibrationRun, report_dir, images: dict, force=False) -> Path:
+    """report.md and the PNG ``images`` (file name -> PNG bytes, drawn from :attr:`CalibrationRun.figures`
+    and the filter pass by :func:`kalnav_cli.plots.calibration.report_images`) into ``report_dir``
+    (:func:`~kalnav_cli.io.write_run`: atomic, an existing non-empty folder only with ``force``)."""
     documents = {"report.md": report_markdown(run, tuple(images)), **images}
     return write_run(report_dir, {}, documents, force=force, input_paths=run.log_paths)

@@ -54,7 +54,7 @@ RULES = {
     "calibration": {"numpy", "scipy", "kalnav_cli.calibration", "kalnav_cli.core", "kalnav_cli.models.registry", "kalnav_cli.errors"},
     "calibrate.py": {
         "numpy", "kalnav_cli.calibration", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io",
-        "kalnav_cli.models", "kalnav_cli.pipeline", "kalnav_cli.plots",
+        "kalnav_cli.models", "kalnav_cli.pipeline",
     },
     "reference.py": {"numpy", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io", "kalnav_cli.replay"},
     "initialisation.py": {"numpy", "kalnav_cli.core", "kalnav_cli.models"},
@@ -124,11 +124,9 @@ def test_rules_catch_a_forbidden_import():
     assert allowed("math", RULES["core"])
 
 
-#: Layers that may import kalnav_cli.plots (and through it matplotlib).
+#: Layers that may import kalnav_cli.plots (and through it matplotlib): the calibration report's
+#: figures are drawn by the CLI (plots.calibration.report_images) and handed to calibrate.write_report.
 PLOTS_IMPORTERS = {"plots", "cli"}
-#: Modules that import kalnav_cli.plots inside one function only, not at module level:
-#: module -> that function. calibrate.write_report draws the calibration report's figures.
-LAZY_PLOTS_IMPORTS = {"calibrate.py": "write_report"}
 
 
 def plots_imports(path):
@@ -155,9 +153,8 @@ def test_only_plots_and_cli_import_the_plots_package():
         key = path.relative_to(PACKAGE).parts[0]
         if key in PLOTS_IMPORTERS:
             continue
-        functions = {function for function, _ in plots_imports(path)}
-        expected = {LAZY_PLOTS_IMPORTS[key]} if key in LAZY_PLOTS_IMPORTS else set()
-        assert functions == expected, f"{path.relative_to(PACKAGE)} imports kalnav_cli.plots in {functions}"
+        found = plots_imports(path)
+        assert not found, f"{path.relative_to(PACKAGE)} imports kalnav_cli.plots: {found} (function, module)"
 
 
 def test_plots_imports_are_found_at_module_level_and_in_functions(tmp_path):

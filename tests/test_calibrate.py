@@ -18,6 +18,7 @@ from kalnav_cli.config import DEFAULT_CONFIG_PATH, load_config
 from kalnav_cli.errors import OutputError
 from kalnav_cli.io.writers import write_run
 from kalnav_cli.pipeline import replay
+from kalnav_cli.plots.calibration import report_images
 from kalnav_cli.sim import simulate
 from kalnav_cli.truth import horizontal_error, state_errors
 
@@ -127,7 +128,8 @@ def test_existing_out_needs_force_and_a_reference_determines_the_ahrs_tilt_biase
     assert math.degrees(value(run, "ahrs", "pitch_bias")) == pytest.approx(0.3, abs=0.05)
     assert math.degrees(value(run, "ahrs", "roll_bias")) == pytest.approx(-0.2, abs=0.05)
     assert run.reference_path == str(drive["truth"])
-    report = (write_report(run, drive["folder"] / "with-reference") / "report.md").read_text()
+    folder = write_report(run, drive["folder"] / "with-reference", report_images(run.figures, run.filter))
+    report = (folder / "report.md").read_text()
     assert "## Observability warnings\n\nNone.\n\n## Suggested sigmas" in report
 
 
@@ -168,7 +170,7 @@ def test_the_augmented_filter_estimates_the_simulated_errors_within_3_sigma(driv
 
 
 def test_the_report_has_the_augmented_filter_section_and_figure(drive, tmp_path):
-    report = write_report(drive["run"], tmp_path / "report")
+    report = write_report(drive["run"], tmp_path / "report", report_images(drive["run"].figures, drive["run"].filter))
     text = (report / "report.md").read_text()
     assert "## Augmented filter (seed 5)" in text
     assert "| encoder.scale_error | random_constant |" in text

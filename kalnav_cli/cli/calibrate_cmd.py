@@ -46,5 +46,8 @@ def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, aug
         for warning in Augmentation.warnings(run.filter.estimates):
             click.echo(f"kalnav calibrate: warning: filter: {warning}", err=True)
     if report_dir:
-        click.echo(f"kalnav calibrate: report in {write_report(run, report_dir, force=force)}")
+        from kalnav_cli.plots.calibration import report_images
+
+        images = report_images(run.figures, run.filter)
+        click.echo(f"kalnav calibrate: report in {write_report(run, report_dir, images, force=force)}")
     click.echo(f"kalnav calibrate: {determined} of {len(estimates)} parameters determined; wrote {path}")

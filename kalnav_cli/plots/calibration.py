@@ -71,3 +71,26 @@ def filter_states_figure(t, tracks: dict, estimates: dict) -> bytes:
             plot_calibration_state(ax, {"t": t, name: value, f"sigma_{name}": sigma}, name,
                                    estimates[name]["unit"], estimates[name]["scale_from_si"])
         return figure_bytes(fig, "png")
+
+
+def report_images(figures: dict, filter_run=None) -> dict:
+    """The calibration report's figures, file name -> PNG bytes.
+
+    Parameters
+    ----------
+    figures : dict
+        ``steering``, ``heading`` and ``speed_windows``: sensor name -> the arrays its fit was
+        made on (``CalibrationRun.figures`` of :mod:`kalnav_cli.calibrate`).
+    filter_run : object or None
+        The augmented filter pass (``t``, ``tracks``, ``estimates``), or None when there was none.
+    """
+    images = {}
+    for name, arrays in figures["steering"].items():
+        images[f"steering_{name}.png"] = steering_figure(name, arrays)
+    for name, arrays in figures["heading"].items():
+        images[f"heading_{name}.png"] = heading_figure(name, arrays)
+    for name, arrays in figures["speed_windows"].items():
+        images[f"speed_windows_{name}.png"] = speed_windows_figure(name, arrays)
+    if filter_run is not None:
+        images["calibration_states.png"] = filter_states_figure(filter_run.t, filter_run.tracks, filter_run.estimates)
+    return images

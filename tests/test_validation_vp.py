@@ -144,6 +144,6 @@ def test_withheld_blocks_rms_meets_the_target(blocks):
 
 @pytest.mark.xfail(strict=True, reason="max 34.0 m in the withheld blocks at t = 379 s (target 30 m): the 321 s "
                    "block starts 11-17 deg off after GPS gaps of 5.6, 7.4 and 4.4 s in a slow turn before it, "
-                   "whatever the calibration's window; see /work/notes/validation_victoria_park.md")
+                   "whatever the calibration's window (README: Validation on recorded logs)")
 def test_withheld_blocks_max_meets_the_target(blocks):
     assert blocks["report"]["horizontal"]["max_m"] <= 30.0

@@ -4,7 +4,8 @@ reference pose; the u-blox latency and the CAN speed scale estimated by ``kalnav
 by the filter's calibration states; dead reckoning before and after calibration.
 
 Figures and commands: README (Validation on recorded logs) and configs/examples/comma2k19.toml.
-The first test is synthetic (no dataset): the output grid must not move the track, which the comma2k19 figures depend on."""
+The first test is synthetic (no dataset): the output grid must not move the track, which the
+comma2k19 figures depend on."""
 
 import functools
 import re

@@ -98,7 +98,8 @@ def test_the_late_first_fix_is_moved_back_to_the_start(folder):
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
         "measured 2.36 m (0.97 m without the 60 ms lag of vf and wu, a heading error that cancelled the "
         "lag's: 1.51 m mean over 12 noise seeds, 2.67 m with the lag); dead reckoning on vf and wu from "
-        "the reference's own pose at the outage's start reaches 1.6-1.8 m in it, with or without the lag"))),
+        "the reference's own pose at the outage's start reaches 1.6-1.8 m in it, with or without the lag: "
+        "below 1.2 m takes a starting heading whose error cancels their drift"))),
 ])
 def test_max_error_in_the_60_s_outage(folder, drive):
     assert scored(folder, drive)["outage"]["max_m"] <= OUTAGE_MAX_M[drive]

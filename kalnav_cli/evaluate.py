@@ -8,6 +8,11 @@ A lat/lon reference is converted into the run's nav frame (the manifest's ``nav_
 frame origin's, which in an ENU frame moves the horizontal position by distance x height error /
 6400 km (8 mm at 1 km and 50 m). ``z`` and ``height`` are not scored.
 
+The reference's clock may differ from the run's: ``time_offset_s`` is added to its times (a
+reference row at ``t`` is compared with the track at ``t + time_offset_s``), as a sensor's
+``time_offset_s`` is added to its readings' (a reference recorded with a sensor whose clock the
+config shifts takes that sensor's offset). The window is on the run's clock.
+
 Alignment: none beyond time. The nav frame is absolute (GPS fixes put the track in it), so no
 rigid-body fit is made: a fit would hide a constant offset or a rotation the track really has.
 The track (states ``t, x, y`` and the covariance's ``P_x_x, P_x_y, P_y_y``) is interpolated
@@ -46,7 +51,7 @@ P_COLUMNS = {"xx": covariance_column(X, X), "xy": covariance_column(X, Y), "yy":
 _LOCAL, _GEODETIC = ("x", "y"), ("lat", "lon")
 
 
-def evaluate(run_dir, reference_path, window=None, probability=0.95, checkpoint_m=100.0) -> dict:
+def evaluate(run_dir, reference_path, window=None, probability=0.95, checkpoint_m=100.0, time_offset_s=0.0) -> dict:
     """Score a run folder's horizontal track against a reference trajectory.
 
     Parameters
@@ -61,12 +66,14 @@ def evaluate(run_dir, reference_path, window=None, probability=0.95, checkpoint_
         Probability of the error ellipse of the coverage, in (0, 1).
     checkpoint_m : float
         Distance (m, > 0) between the error checkpoints.
+    time_offset_s : float
+        Added to the reference's times (s, finite): the offset that puts its clock on the run's.
 
     Returns
     -------
     dict
         JSON-ready, deterministic: ``run_dir``, ``reference``, ``reference_coordinates``
-        (``"x, y"`` or ``"lat, lon"``), ``alignment``, ``window_s`` (``[t0, t1]`` or None),
+        (``"x, y"`` or ``"lat, lon"``), ``alignment``, ``reference_time_offset_s``, ``window_s`` (``[t0, t1]`` or None),
         ``probability``, ``track_span_s``, ``scored_span_s``, ``rows`` (``total``, ``invalid``,
         ``outside_window``, ``outside_span``, ``scored``), ``horizontal`` (``rms_m``, ``max_m``,
         ``max_t_s``, ``final_m``, ``final_t_s``, ``distance_m``, ``final_percent_of_distance``
@@ -79,17 +86,22 @@ def evaluate(run_dir, reference_path, window=None, probability=0.95, checkpoint_
     KalnavError
         An unreadable run folder or reference (missing columns, bad values, time not
         increasing; the message names the file, row and column), a lat/lon reference for a run
-        without a nav frame, a bad window, probability or checkpoint, or no reference row to score.
+        without a nav frame, a bad window, probability, checkpoint or time offset, or no reference row to
+        score.
     """
     if not 0.0 < probability < 1.0:
         raise KalnavError(f"probability: expected a value in (0, 1), got {probability}")
     if not (np.isfinite(checkpoint_m) and checkpoint_m > 0.0):
         raise KalnavError(f"checkpoint_m: expected a distance > 0 m, got {checkpoint_m}")
+    if not np.isfinite(time_offset_s):
+        raise KalnavError(f"time_offset_s: expected a finite offset in s, got {time_offset_s}")
     if window is not None and not (np.all(np.isfinite(window)) and window[0] <= window[1]):
         raise KalnavError(f"window: expected (t0, t1) with t0 <= t1, both finite, got {tuple(window)}")
     run = load_run(run_dir)
     reference_path = Path(reference_path)
     t_ref, r_ref, valid, coordinates = read_reference(reference_path, run.manifest.get("nav_frame"))
+    # on the run's clock
+    t_ref = t_ref + time_offset_s
 
     t_track = np.asarray(run.states["t"], dtype=float)
     span = (float(t_track[0]), float(t_track[-1]))
@@ -120,6 +132,7 @@ def evaluate(run_dir, reference_path, window=None, probability=0.95, checkpoint_
         "reference": str(reference_path),
         "reference_coordinates": ", ".join(coordinates),
         "alignment": ALIGNMENT,
+        "reference_time_offset_s": float(time_offset_s),
         "window_s": None if window is None else [float(window[0]), float(window[1])],
         "probability": float(probability),
         "track_span_s": list(span),
@@ -274,6 +287,8 @@ def markdown(report: dict) -> str:
         "",
         f"- run: {report['run_dir']}; reference: {report['reference']} ({report['reference_coordinates']})",
         f"- alignment: {report['alignment']}",
+        *([f"- reference times shifted by {report['reference_time_offset_s']:+g} s onto the run's clock"]
+          if report["reference_time_offset_s"] else []),
         f"- window: {'none' if window is None else f'{window[0]:g} to {window[1]:g} s'}; scored "
         f"{report['scored_span_s'][0]:.3f} to {report['scored_span_s'][1]:.3f} s (track "
         f"{report['track_span_s'][0]:.3f} to {report['track_span_s'][1]:.3f} s)",

@@ -265,3 +265,27 @@ def test_a_reference_outside_the_track_and_bad_arguments(drive, truth):
         evaluate(drive / "run", drive / "truth.parquet", window=(5, 1))
     with pytest.raises(KalnavError, match="no such reference file"):
         evaluate(drive / "run", drive / "missing.csv")
+    with pytest.raises(KalnavError, match=r"^time_offset_s: expected a finite offset in s, got nan$"):
+        evaluate(drive / "run", drive / "truth.parquet", time_offset_s=math.nan)
+
+
+def test_a_reference_on_another_clock_is_scored_with_its_time_offset(drive, truth):
+    """A reference whose clock reads 0.5 s behind the run's: shifted back by --time-offset it scores as
+    the truth does; unshifted, it is 0.5 s of travel off."""
+    behind = write_reference(drive, "behind.csv", {"t": truth["t"] - 0.5, "x": truth["x"], "y": truth["y"]})
+    exact = evaluate(drive / "run", drive / "truth.parquet")
+    shifted = evaluate(drive / "run", behind, time_offset_s=0.5)
+    assert shifted["reference_time_offset_s"] == 0.5 and exact["reference_time_offset_s"] == 0.0
+    assert shifted["rows"] == exact["rows"]
+    for key in ("rms_m", "max_m", "final_m", "distance_m", "coverage"):
+        assert shifted["horizontal"][key] == pytest.approx(exact["horizontal"][key], rel=1e-9), key
+    unshifted = evaluate(drive / "run", behind)
+    speed = np.hypot(np.diff(truth["x"]), np.diff(truth["y"])) / np.diff(truth["t"])
+    # half a second of travel (4.5 m at the median 9 m/s) against the track's own 0.46 m
+    assert unshifted["horizontal"]["rms_m"] > 0.5 * 0.5 * np.median(speed)
+    assert unshifted["horizontal"]["rms_m"] > 5 * exact["horizontal"]["rms_m"]
+    result = invoke("evaluate", drive / "run", "--reference", behind, "--time-offset", "0.5")
+    assert result.exit_code == 0
+    assert "- reference times shifted by +0.5 s onto the run's clock\n" in result.output
+    assert f"| RMS | {exact['horizontal']['rms_m']:.3f} m |" in result.output
+    assert "shifted" not in invoke("evaluate", drive / "run", "--reference", behind).output

@@ -12,8 +12,11 @@ import click
               show_default=True, help="Probability of the error ellipse of the coverage.")
 @click.option("--checkpoint-m", "checkpoint_m", type=click.FloatRange(0.0, min_open=True), default=100.0,
               show_default=True, metavar="M", help="Distance travelled between error checkpoints (m).")
+@click.option("--time-offset", "time_offset_s", type=float, default=0.0, show_default=True, metavar="S",
+              help="Added to the reference's times (s): the offset that puts its clock on the run's (the "
+                   "time_offset_s of the sensor it was recorded with).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON instead of Markdown.")
-def evaluate(run_dir, reference_path, window, probability, checkpoint_m, as_json):
+def evaluate(run_dir, reference_path, window, probability, checkpoint_m, time_offset_s, as_json):
     """Score the horizontal track of RUN_DIR against a reference trajectory.
 
     The track is interpolated linearly in time to each reference time inside its span; no
@@ -27,6 +30,6 @@ def evaluate(run_dir, reference_path, window, probability, checkpoint_m, as_json
     from kalnav_cli.evaluate import markdown
 
     report = evaluate_run(run_dir, reference_path, None if window is None else parse_window("--window", window),
-                          probability, checkpoint_m)
+                          probability, checkpoint_m, time_offset_s)
     click.echo(json.dumps(report, indent=2, sort_keys=True, allow_nan=False) if as_json else markdown(report),
                nl=as_json)

@@ -93,13 +93,14 @@ def test_the_late_first_fix_is_moved_back_to_the_start(folder):
 
 
 @pytest.mark.parametrize("drive", [
-    "0033",  # measured 2.10 m (3.44 m without the 60 ms lag of vf and wu, time_offset_s)
-    "0027",  # measured 3.11 m (2.86 m without the lag; 6.24 m without process_noise.rate_gap_s)
+    "0033",  # measured 2.08 m (3.44 m without the lags of vf and wu, time_offset_s; 2.10 m with wu at -0.06)
+    "0027",  # measured 2.48 m (2.86 m without the lags, 3.11 m with wu at -0.06; 6.24 m without rate_gap_s)
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 2.36 m (0.97 m without the 60 ms lag of vf and wu, a heading error that cancelled the "
-        "lag's: 1.51 m mean over 12 noise seeds, 2.67 m with the lag); dead reckoning on vf and wu from "
-        "the reference's own pose at the outage's start reaches 1.6-1.8 m in it, with or without the lag: "
-        "below 1.2 m takes a starting heading whose error cancels their drift"))),
+        "measured 1.40 m (0.97 m without the lags of vf and wu, a heading error that cancelled theirs; "
+        "2.36 m with wu on the yaw's clock, -0.06 s). Over 12 noise seeds: 2.14 m mean (1.51 m without "
+        "the lags, 2.67 m with wu at -0.06); dead reckoning on vf and wu from the reference's own pose at "
+        "the outage's start reaches 1.6-1.8 m in it: below 1.2 m takes a starting heading whose error "
+        "cancels their drift"))),
 ])
 def test_max_error_in_the_60_s_outage(folder, drive):
     assert scored(folder, drive)["outage"]["max_m"] <= OUTAGE_MAX_M[drive]
@@ -107,18 +108,18 @@ def test_max_error_in_the_60_s_outage(folder, drive):
 
 @pytest.mark.parametrize("drive", [
     pytest.param("0033", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 1.19 m (1.27 m without the lag): the first 10 s (the first fix's 2 m noise) and the "
-        "15 s after the outage are 49 % of the mean square, 0.95 m without them; in between the filter "
+        "measured 1.18 m (1.27 m without the lags): the first 10 s (the first fix's 2 m noise) and the "
+        "15 s after the outage are 59 % of the mean square, 0.86 m without them; in between the filter "
         "averages the equivalent of 7-9 fixes of 2 m"))),
     pytest.param("0027", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 1.10 m (1.13 m without the lag, 1.46 m before process_noise.rate_gap_s and the "
+        "measured 1.09 m (1.13 m without the lags, 1.46 m before process_noise.rate_gap_s and the "
         "lateral weight): the start "
         "(4.8 m off, the first fix's noise), the recovery after the outage and the runs after the "
         "interpolated gaps in turns (errors to 3-5 m for a few s)"))),
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 2.50 m (2.56 m without the lag): from 89.9 to 100.4 s the OXTS moves the car 27 m sideways (vl down to "
+        "measured 2.45 m (2.56 m without the lags): from 89.9 to 100.4 s the OXTS moves the car 27 m sideways (vl down to "
         "-2.9 m/s with wu = 0 and no lateral acceleration: its own correction), which vf and wu cannot "
-        "follow (errors to 19 m until 115 s); without 89.9-115 s it would be 1.41 m: along-track "
+        "follow (errors to 19 m until 115 s); without 89.9-115 s it would be 1.29 m: along-track "
         "offsets of 2-3 m for 30 s where the OXTS is in posmode 4 at 0.7-1 m accuracy"))),
 ])
 def test_rms_error_outside_the_outage(folder, drive):
@@ -126,10 +127,10 @@ def test_rms_error_outside_the_outage(folder, drive):
 
 
 @pytest.mark.parametrize("drive", [
-    "0033",  # measured 0.987 (0.946 without the lag of vf and wu, 0.905 with Kelly's lateral weight 0.1)
-    "0027",  # measured 0.969 (0.944 without the lag, 0.820 before process_noise.rate_gap_s)
+    "0033",  # measured 0.987 (0.946 without the lags of vf and wu, 0.905 with Kelly's lateral weight 0.1)
+    "0027",  # measured 0.973 (0.944 without the lags, 0.820 before process_noise.rate_gap_s)
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 0.772 (0.686 without the lag): the OXTS's 27 m sideways move at 90-100 s and the 15 s after it, and along-track "
+        "measured 0.771 (0.686 without the lags): the OXTS's 27 m sideways move at 90-100 s and the 15 s after it, and along-track "
         "offsets of 1.5-3 m (120-190, 300-350, 430-470 s) against a position sigma of 0.5-0.8 m where "
         "the OXTS is in posmode 4 (0.5-1 m accuracy) and its position moves along track apart from vf "
         "(0.21 m RMS in 1 s, against 0.07-0.08 m on 0033 and 0027)"))),
@@ -156,15 +157,42 @@ def rate_lag_s(t, angle_rad, rate_radps, valid, span_s=1.0):
     return float(taus[int(np.argmin(misfit))])
 
 
+def local_east_north(log):
+    """East, north (m) of the OXTS positions about the first row (the ellipsoid's radii there: the
+    directions over a few km are right to far better than the 0.1 deg a 20 ms lag is about)."""
+    a, f = 6378137.0, 1.0 / 298.257223563
+    e2 = f * (2.0 - f)
+    lat, lon = (np.radians(np.asarray(log[c], dtype=float)) for c in ("lat_deg", "lon_deg"))
+    w = 1.0 - e2 * np.sin(lat[0]) ** 2
+    return (lon - lon[0]) * a / np.sqrt(w) * np.cos(lat[0]), (lat - lat[0]) * a * (1.0 - e2) / w ** 1.5
+
+
 @pytest.mark.parametrize("drive", ["0033", "0027", "0028"])
-def test_the_oxts_rate_lags_its_yaw_by_the_configured_offset(drive):
-    """The OXTS's wu lags its own yaw by about 60 ms (0.07 deg RMS misfit over 1 s at the best shift
-    against 0.3-0.5 deg unshifted), and the example config puts vf and wu that much earlier."""
+def test_the_oxts_rate_lags_its_yaw_by_60_ms_and_the_course_by_20_ms(drive):
+    """wu lags the OXTS's own yaw by about 60 ms (1 s misfit 0.07 deg at the best shift against
+    0.3-0.5 deg unshifted) and the course of its positions by about 20 ms (the course follows the
+    heading later in turns: the unit slips). Kelly's model has no lateral velocity, so its yaw is the
+    course: the example config shifts wu by the course's lag, and vf by the positions' 60 ms."""
     log = read_table(KITTI / DRIVES[drive][0])
     t = np.asarray(log["t_rel_s"], dtype=float)
-    yaw = np.unwrap(np.asarray(log["yaw_rad"], dtype=float))
-    lag = rate_lag_s(t, yaw, np.asarray(log["wu_radps"], dtype=float), np.asarray(log["posmode"]) != -1)
-    assert 0.05 <= lag <= 0.07
+    wu = np.asarray(log["wu_radps"], dtype=float)
+    usable = np.asarray(log["posmode"]) != -1
+    assert 0.055 <= rate_lag_s(t, np.unwrap(np.asarray(log["yaw_rad"], dtype=float)), wu, usable) <= 0.065
+    east, north = local_east_north(log)
+    # rows whose position steps with the OXTS's own velocity (a step off it by over 5 cm is the
+    # unit correcting its solution, 0028's 27 m move among them), moving faster than 5 m/s
+    v_east, v_north = (np.asarray(log[c], dtype=float) for c in ("ve_mps", "vn_mps"))
+    off_velocity = np.hypot(np.diff(east) - (v_east[1:] + v_east[:-1]) / 2 * np.diff(t),
+                            np.diff(north) - (v_north[1:] + v_north[:-1]) / 2 * np.diff(t)) > 0.05
+    # course: the direction of the central difference over +-0.2 s (4 rows)
+    course = np.zeros(t.size)
+    course[2:-2] = np.arctan2(north[4:] - north[:-4], east[4:] - east[:-4])
+    clean = usable & (np.asarray(log["vf_mps"], dtype=float) > 5.0)
+    clean[:2] = clean[-2:] = False
+    for k in range(4):
+        clean[2:-2] &= ~off_velocity[k:t.size - 4 + k]
+    lag_course = rate_lag_s(t, np.unwrap(course), wu, clean)
+    assert 0.01 <= lag_course <= 0.03
     sensors = load_config(KITTI_CONFIG).sensors
-    for name in ("encoder", "gyro"):
-        assert sensors[name].time_offset_s == pytest.approx(-lag, abs=0.005)
+    assert sensors["gyro"].time_offset_s == pytest.approx(-lag_course, abs=0.0075)
+    assert sensors["encoder"].time_offset_s == -0.06

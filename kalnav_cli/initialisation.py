@@ -39,20 +39,22 @@ The filter starts at the first event time ``t0`` with ``x0``, ``P0``:
     component of ``D``). Speed, attitude and rate readings are taken as they are, whenever
     they come.
 
-    Without a yaw reading (no compass, no AHRS yaw), the yaw comes from the **course** of the
-    first position fixes (``gps``, then ``survey``): the chord from the first usable fix ``a``
-    to the first fix ``b`` at least ``course_baseline_m`` from it, ``psi_c = atan2(-dx, dy)``
-    (Kelly's yaw of the direction ``(dx, dy)``). The chord of a constant-rate arc points along
-    the heading at its middle, ``t_m = (t_a + t_b) / 2``, so the yaw at ``t0`` is
-    ``psi_c - integral of wz from t0 to t_m``, the rate taken from the ``gyro`` readings (zero
-    without a gyro). Its variance is that of the chord's direction, the two fixes' variances
-    across the chord over the baseline squared, plus a rate error of one sigma over the
-    interval: ``sigma^2 = (s_a^2 + s_b^2) / L^2 + (sigma_w (t_m - t0))^2``, ``sigma_w`` the
-    gyro reading's sigma (or, without a gyro, the configured yaw-rate sigma). The lever arm is
-    neglected (it bends the antenna's chord only while turning) and the yaw's correlation with
-    the position (fix ``a`` sets both) is not kept. Fix ``b`` is consumed as well (its
-    information is in the yaw); the record names the state's source ``"<sensor> course"``
-    with ``baseline_m``, ``t_last`` (of fix ``b``) and ``turn_rad`` (the rate integral).
+    Without a yaw reading (no compass, no AHRS yaw), the yaw and the position come from the
+    **course** of the first position fixes (``gps``, then ``survey``): the usable fixes from the
+    first one ``a`` to the first one ``b`` at least ``course_baseline_m`` from it are fitted along
+    the path dead-reckoned from ``t0`` (as above, at yaw 0, with the antenna's lever arm turned by
+    the path's yaw, ``d_i``): ``f_i = r0 + R(psi0) d_i + n_i``, ``R`` the rotation about the
+    vertical, by weighted least squares (the closed-form Procrustes solution, then Gauss-Newton
+    steps with each fix's per-axis variance). The fit's covariance ``N^-1`` (``N = sum J_i^T W_i
+    J_i``) gives ``x, y, yaw`` and their correlations; a common error of the speed, pitch or rate
+    moves the path and the fit with it (``d theta / d q = N^-1 sum J_i^T W_i R d(d_i)/dq``), kept
+    as correlations with those states. The unmodelled acceleration over time no speed reading
+    spans is, for the part every fix shares (a gap at the start), the start's own position
+    variance and, for the rest, each fix's. When every fix has a height, ``z`` at ``t0`` is the
+    weighted mean of ``f_z - d_z``. Without a gyro the path does not turn (the configured rate,
+    with its sigma). Every fitted fix is consumed; the records of the fitted states name their
+    source ``"<sensor> course"``, the yaw's adds ``baseline_m`` (from ``a`` to ``b``),
+    ``t_last`` (of ``b``), ``n_fixes`` and ``rms_m`` (the fit's horizontal residual).
 
 numpy only; the readings are converted and given sigmas by the models' ``convert`` and
 ``noise_sigma`` before they get here (:func:`kalnav_cli.pipeline.measurements`).
@@ -148,14 +150,21 @@ def initial_estimate(mode, x_config, P_config, t, sensor, z, sigma, usable, sens
         P0[:, POSITION] = 0.0
         source[POSITION] = ["relative"] * 3
     elif mode == "first-readings":
+        course_wanted = False
         for k in FIRST_READINGS_ORDER:
+            if k == X and course_wanted:
+                # speed, attitude and rate are set: the first fixes' course gives the yaw, and
+                # the same fit the horizontal position (and z when they have it)
+                course = _course_fit(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, course_baseline_m)
+                if course is not None:
+                    for j in course["states"]:
+                        source[j], t_set[j] = f"{course['sensor']} course", course["t_first"]
+                    used.extend(course["fixes"])
+            if course is not None and k in course["states"]:
+                continue
             found = _first_reading(STATE_NAMES[k], sensor, z, sigma, usable, sensors)
             if found is None and k == YAW:
-                course = _course(t, sensor, z, sigma, usable, sensors, np.sqrt(P_config[WZ, WZ]), course_baseline_m)
-                if course is not None:
-                    x0[YAW], P0[YAW, YAW] = course["yaw"], course["variance"]
-                    source[YAW], t_set[YAW] = f"{course['sensor']} course", course["t_first"]
-                    used.append(course["last"])
+                course_wanted = True
                 continue
             if found is None:
                 continue
@@ -172,7 +181,8 @@ def initial_estimate(mode, x_config, P_config, t, sensor, z, sigma, usable, sens
             P0[k, k] = variance
             source[k], t_set[k] = sensors.names[s], float(t[e])
             used.append(e)
-        late = [k for k in range(X, Z + 1) if source[k] != "config" and t_set[k] > t0]
+        fitted = course["states"] if course is not None else []
+        late = [k for k in range(X, Z + 1) if source[k] != "config" and t_set[k] > t0 and k not in fitted]
         dead_reckoned = _back_to_start(x0, P0, late, [t_set[k] for k in late], t, sensor, z, usable, sensors,
                                        a_max_mps2)
     states = {
@@ -180,7 +190,7 @@ def initial_estimate(mode, x_config, P_config, t, sensor, z, sigma, usable, sens
         for k, name in enumerate(STATE_NAMES)
     }
     if course is not None:
-        states["yaw"] |= {key: course[key] for key in ("baseline_m", "t_last", "turn_rad")}
+        states["yaw"] |= {key: course[key] for key in ("baseline_m", "t_last", "n_fixes", "rms_m")}
     for k, moved_m in dead_reckoned.items():
         states[STATE_NAMES[k]]["dead_reckoned_m"] = moved_m
     return Initialisation(x0, P0, np.unique(np.array(used, dtype=np.int64)), {"mode": mode, "states": states})
@@ -204,9 +214,10 @@ def _first_reading(state_name, sensor, z, sigma, usable, sensors):
     return e, int(c[e])
 
 
-def _course(t, sensor, z, sigma, usable, sensors, sigma_rate_config, baseline_m):
-    """The yaw at ``t[0]`` from the course of the first fixes (module docstring), or None when
-    no two usable fixes of one sensor (gps first, then survey) are ``baseline_m`` apart."""
+def _course_fit(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, baseline_m):
+    """Yaw and position at ``t[0]`` fitted to the first fixes (module docstring), set in ``x0``
+    and ``P0`` in place; the fit's account, or None when no two usable fixes of one sensor (gps
+    first, then survey) are ``baseline_m`` apart."""
     for type_name in ("gps", "survey"):
         for s in (i for i, name in enumerate(sensors.types) if name == type_name):
             fixes = np.flatnonzero(usable & (sensor == s) & np.isfinite(z[:, :2]).all(axis=1)
@@ -214,37 +225,129 @@ def _course(t, sensor, z, sigma, usable, sensors, sigma_rate_config, baseline_m)
             if fixes.size < 2:
                 continue
             a = fixes[0]
-            far = fixes[np.hypot(z[fixes, 0] - z[a, 0], z[fixes, 1] - z[a, 1]) >= baseline_m]
+            far = np.flatnonzero(np.hypot(z[fixes, 0] - z[a, 0], z[fixes, 1] - z[a, 1]) >= baseline_m)
             if far.size:
-                return _chord_yaw(t, sensor, z, sigma, usable, sensors, sigma_rate_config, a, far[0], s)
+                chosen = fixes[:far[0] + 1]
+                return _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, chosen, s)
     return None
 
 
-def _chord_yaw(t, sensor, z, sigma, usable, sensors, sigma_rate_config, a, b, s):
-    """Yaw at ``t[0]`` and its variance from the chord of fixes ``a`` and ``b`` of sensor ``s``."""
-    dx, dy = z[b, 0] - z[a, 0], z[b, 1] - z[a, 1]
-    length = float(np.hypot(dx, dy))
-    # Kelly's yaw of the direction (dx, dy): (-sin psi, cos psi) = (dx, dy) / L
-    psi_chord = np.arctan2(-dx, dy)
-    across = np.array([-dy, dx]) / length
-    # variance of the chord's direction: the fixes' variances across it over L^2
-    chord_variance = (np.sum((across * sigma[a, :2]) ** 2) + np.sum((across * sigma[b, :2]) ** 2)) / length**2
-    t0, t_mid = float(t[0]), 0.5 * (float(t[a]) + float(t[b]))
-    gyros = [i for i, name in enumerate(sensors.types) if name == "gyro"]
-    rates = np.flatnonzero(usable & np.isin(sensor, gyros) & np.isfinite(z[:, 0]) & np.isfinite(sigma[:, 0]))
-    if rates.size:
-        grid = np.concatenate(([t0], t[rates][(t[rates] > t0) & (t[rates] < t_mid)], [t_mid]))
-        # turn = integral of wz from t0 to t_m (trapezoids through the gyro readings)
-        turn = float(np.trapezoid(np.interp(grid, t[rates], z[rates, 0]), grid))
-        sigma_rate = float(np.median(sigma[rates, 0]))
-    else:
-        turn, sigma_rate = 0.0, sigma_rate_config
-    # yaw(t0) = psi_chord - integral of wz over [t0, t_m]
-    yaw = float(np.angle(np.exp(1j * (psi_chord - turn))))
-    # sigma^2 = (s_a^2 + s_b^2) / L^2 + (sigma_w (t_m - t0))^2
-    variance = chord_variance + (sigma_rate * (t_mid - t0)) ** 2
-    return {"yaw": yaw, "variance": float(variance), "sensor": sensors.names[s], "t_first": float(t[a]),
-            "t_last": float(t[b]), "last": int(b), "baseline_m": length, "turn_rad": turn}
+def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, s):
+    """Fit ``(x, y, yaw)`` at ``t[0]`` (and ``z`` when every fix has it) to ``fixes`` of sensor
+    ``s`` along the dead-reckoned path; set them and their covariance in ``x0``, ``P0``.
+
+    With ``d_i`` the path from ``t0`` to fix ``i`` at yaw 0 plus the antenna's lever arm there,
+    fix ``i`` is ``f_i = r0 + R(psi0) d_i + n_i`` (``R`` the rotation about the vertical);
+    weighted least squares (Procrustes, then Gauss-Newton with each fix's per-axis variance plus
+    the unmodelled acceleration over the time no speed reading spans) gives ``r0, psi0`` and
+    their covariance ``N^-1``, ``N = sum J_i^T W_i J_i``, ``J_i = [-I, -R'(psi0) d_i]``. A common
+    error of the speed, pitch or rate moves the path, and the fit with it:
+    ``d theta / d q = N^-1 sum J_i^T W_i R d(d_i)/dq``, kept as correlations with those states.
+    """
+    t0 = float(t[0])
+    speeds = _readings(("encoder", "doppler"), sensor, z, usable, sensors)
+    rates = _readings(("gyro",), sensor, z, usable, sensors)
+    at_zero = x0.copy()
+    at_zero[YAW] = 0.0
+    D, J_path, turn, uncovered_s = _path(t0, t[fixes], at_zero, t[speeds], z[speeds, 0], t[rates], z[rates, 0])
+    with_z = bool(np.isfinite(z[fixes, 2]).all() and np.isfinite(sigma[fixes, 2]).all())
+    # the antenna's offset from the state point at each fix, at yaw 0 (the model's own h at r = 0)
+    d = D.copy()
+    H = np.zeros(N_STATES)
+    for i in range(fixes.size):
+        pose = at_zero.copy()
+        pose[POSITION] = 0.0
+        pose[YAW] = turn[i]
+        for c in range(3):
+            d[i, c] += measure(sensors.code[s], c, pose, sensors.params[s], H)
+    f = z[fixes]
+    # the unmodelled acceleration a_max g^2 / 2 over the time g no speed reading spans: the part
+    # every fix shares (a gap at the start) moves the whole path, so it goes onto the start; the
+    # rest onto each fix's variance per axis
+    shared_s = float(uncovered_s.min())
+    variance = sigma[fixes] ** 2 + (0.5 * a_max_mps2 * (uncovered_s[:, None] - shared_s) ** 2) ** 2
+    weight = 1.0 / variance
+    psi0, r0, N = _procrustes(f[:, :2], d[:, :2], weight[:, :2])
+    cov = np.linalg.inv(N)
+    R = _rotation(psi0)
+    # sensitivities of (x, y, psi0) to a common error of the speed, the pitch and the rate
+    states = [X, Y, YAW]
+    A = np.eye(N_STATES)
+    A[states, :] = 0.0
+    for q in (V, PITCH, WZ):
+        moved = np.zeros(3)
+        for i in range(fixes.size):
+            J_i = np.column_stack((-np.eye(2), -_rotation_derivative(psi0) @ d[i, :2]))
+            moved += J_i.T @ (weight[i, :2] * (R @ J_path[i, :2, q]))
+        A[states, q] = cov @ moved
+    x0[X], x0[Y], x0[YAW] = r0[0], r0[1], float(np.angle(np.exp(1j * psi0)))
+    blocks = [(states, cov)]
+    if with_z:
+        # z0 = weighted mean of f_z - d_z: d z0 / d q = -sum w d(d_z)/dq / sum w
+        w_z = weight[:, 2]
+        x0[Z] = float(np.sum(w_z * (f[:, 2] - d[:, 2])) / np.sum(w_z))
+        A[Z, :] = 0.0
+        for q in (V, PITCH, WZ):
+            A[Z, q] = -float(np.sum(w_z * J_path[:, 2, q]) / np.sum(w_z))
+        blocks.append(([Z], np.array([[1.0 / np.sum(w_z)]])))
+        states = states + [Z]
+    # P0 <- A P0 A^T + the fit's own covariance on the fitted states
+    P0[:, :] = A @ P0 @ A.T
+    for rows, block in blocks:
+        P0[np.ix_(rows, rows)] += block
+    for k in states:
+        if k != YAW:
+            P0[k, k] += (0.5 * a_max_mps2 * shared_s**2) ** 2
+    P0[:, :] = 0.5 * (P0 + P0.T)  # exactly symmetric
+    residual = f[:, :2] - (r0 + d[:, :2] @ R.T)
+    return {"sensor": sensors.names[s], "states": states, "fixes": [int(e) for e in fixes],
+            "t_first": float(t[fixes[0]]), "t_last": float(t[fixes[-1]]), "n_fixes": int(fixes.size),
+            "baseline_m": float(np.hypot(*(f[-1, :2] - f[0, :2]))),
+            "rms_m": float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))}
+
+
+def _rotation(psi):
+    """Rotation about the vertical by ``psi`` (2, 2): Kelly's forward axis at yaw ``a`` to that at ``a + psi``."""
+    c, s = np.cos(psi), np.sin(psi)
+    return np.array([[c, -s], [s, c]])
+
+
+def _rotation_derivative(psi):
+    """``d R / d psi`` of :func:`_rotation`."""
+    c, s = np.cos(psi), np.sin(psi)
+    return np.array([[-s, -c], [c, -s]])
+
+
+def _procrustes(f, d, weight, iterations=3):
+    """Weighted fit of ``f_i = r0 + R(psi) d_i`` (points (m, 2), per-axis weights (m, 2)):
+    ``(psi, r0, N)`` with ``N`` the information of ``(r0, psi)`` (3, 3). Start: the closed form
+    with each point's mean weight; then Gauss-Newton steps with the per-axis weights."""
+    w = weight.mean(axis=1)
+    f_mean, d_mean = (np.sum(w[:, None] * p, axis=0) / np.sum(w) for p in (f, d))
+    fc, dc = f - f_mean, d - d_mean
+    # psi = atan2(sum w (d x f), sum w (d . f)) of the centred points
+    psi = float(np.arctan2(np.sum(w * (dc[:, 0] * fc[:, 1] - dc[:, 1] * fc[:, 0])), np.sum(w * np.sum(dc * fc, axis=1))))
+    r0 = f_mean - _rotation(psi) @ d_mean
+    N, g = _normal_equations(f, d, weight, r0, psi)
+    for _ in range(iterations):
+        # Gauss-Newton: minimise sum r_i^T W_i r_i, r_i = f_i - r0 - R(psi) d_i
+        step = -np.linalg.solve(N, g)
+        r0, psi = r0 + step[:2], psi + step[2]
+        N, g = _normal_equations(f, d, weight, r0, psi)
+    return psi, r0, N
+
+
+def _normal_equations(f, d, weight, r0, psi):
+    """``N = sum J_i^T W_i J_i`` and ``g = sum J_i^T W_i r_i`` of :func:`_procrustes` at
+    ``(r0, psi)``, ``J_i = d r_i / d(r0, psi) = [-I, -R'(psi) d_i]``."""
+    R, dR = _rotation(psi), _rotation_derivative(psi)
+    N, g = np.zeros((3, 3)), np.zeros(3)
+    for i in range(f.shape[0]):
+        J_i = np.column_stack((-np.eye(2), -dR @ d[i]))
+        r_i = f[i] - r0 - R @ d[i]
+        N += J_i.T @ (weight[i][:, None] * J_i)
+        g += J_i.T @ (weight[i] * r_i)
+    return N, g
 
 
 def _back_to_start(x0, P0, late, t_fix, t, sensor, z, usable, sensors, a_max_mps2) -> dict:
@@ -258,7 +361,8 @@ def _back_to_start(x0, P0, late, t_fix, t, sensor, z, usable, sensors, a_max_mps
     added = np.zeros(N_STATES)
     moved = {}
     for k, t_f in zip(late, t_fix):
-        D, J, uncovered_s = _displacement(t0, t_f, x0, t[speeds], z[speeds, 0], t[rates], z[rates, 0])
+        D, J, _, uncovered = _path(t0, [t_f], x0, t[speeds], z[speeds, 0], t[rates], z[rates, 0])
+        D, J, uncovered_s = D[0], J[0], uncovered[0]
         # r0 = r_f - D(x0): the component's row of the map from (r_f, x0) to (r0, x0)
         x0[k] -= D[k - X]
         A[k] -= J[k - X]
@@ -277,54 +381,69 @@ def _readings(type_names, sensor, z, usable, sensors) -> np.ndarray:
     return np.flatnonzero(usable & np.isin(sensor, chosen) & np.isfinite(z[:, 0]))
 
 
-def _displacement(t0, t_f, x0, t_speed, speed, t_rate, rate) -> tuple:
-    """Dead-reckoned displacement from ``t0`` to ``t_f`` and its Jacobian.
+def _path(t0, t_ends, x0, t_speed, speed, t_rate, rate) -> tuple:
+    """Dead-reckoned displacement from ``t0`` to each of ``t_ends``, and its Jacobian.
 
     Parameters
     ----------
-    t0, t_f : float
-        Start and end (s), ``t_f > t0``.
+    t0 : float
+        Start (s).
+    t_ends : numpy.ndarray, shape (m,)
+        Ends (s), each >= ``t0``.
     x0 : numpy.ndarray, shape (8,)
         Initial state (speed, pitch, yaw and rate used where readings are absent).
-    t_speed, speed : numpy.ndarray, shape (m,)
+    t_speed, speed : numpy.ndarray, shape (k,)
         Speed readings (s, m/s), in time order.
     t_rate, rate : numpy.ndarray, shape (q,)
         Rate readings (s, rad/s), in time order.
 
     Returns
     -------
-    D : numpy.ndarray, shape (3,)
+    D : numpy.ndarray, shape (m, 3)
         Nav-frame displacement (m).
-    J : numpy.ndarray, shape (3, 8)
+    J : numpy.ndarray, shape (m, 3, 8)
         ``dD/dx0``: columns v, pitch, yaw, wz (a common speed error, the pitch, the initial yaw,
         a common rate error); the others zero.
-    uncovered_s : float
-        Time of ``[t0, t_f]`` outside the span of the speed readings in it (s).
+    psi : numpy.ndarray, shape (m,)
+        Yaw at each end (rad, not wrapped).
+    uncovered_s : numpy.ndarray, shape (m,)
+        Time of ``[t0, t_end]`` outside the span of the speed readings in it (s).
     """
-    inside_speed = (t_speed >= t0) & (t_speed <= t_f)
-    inside_rate = (t_rate >= t0) & (t_rate <= t_f)
-    n = int(np.ceil((t_f - t0) / DEAD_RECKONING_STEP_S)) + 1
-    grid = np.unique(np.concatenate((np.linspace(t0, t_f, n), t_speed[inside_speed], t_rate[inside_rate])))
+    t_ends = np.asarray(t_ends, dtype=float)
+    t_max = float(t_ends.max())
+    inside_speed = (t_speed >= t0) & (t_speed <= t_max)
+    inside_rate = (t_rate >= t0) & (t_rate <= t_max)
+    n = int(np.ceil((t_max - t0) / DEAD_RECKONING_STEP_S)) + 1
+    grid = np.unique(np.concatenate((np.linspace(t0, t_max, n), t_ends, t_speed[inside_speed], t_rate[inside_rate])))
+    ends = np.searchsorted(grid, t_ends)
     v = np.interp(grid, t_speed, speed) if t_speed.size else np.full(grid.size, x0[V])
     wz = np.interp(grid, t_rate, rate) if t_rate.size else np.full(grid.size, x0[WZ])
     # psi(t) = psi0 + integral of wz from t0 to t (trapezoids)
-    psi = x0[YAW] + np.concatenate(([0.0], np.cumsum(0.5 * (wz[1:] + wz[:-1]) * np.diff(grid))))
+    psi = x0[YAW] + _integral(wz, grid)
     heading = np.stack((-np.sin(psi), np.cos(psi)))              # horizontal forward axis at pitch 0
     across = np.stack((-np.cos(psi), -np.sin(psi)))              # its derivative in psi
     cth, sth = np.cos(x0[PITCH]), np.sin(x0[PITCH])
     # D_h = cos(theta) integral of v (-sin psi, cos psi) dt; D_z = sin(theta) integral of v dt
-    path_h = np.trapezoid(v * heading, grid, axis=1)
-    path = np.trapezoid(v, grid)
-    D = np.array([cth * path_h[0], cth * path_h[1], sth * path])
-    J = np.zeros((3, N_STATES))
+    path_h = _integral(v * heading, grid)[:, ends]
+    path = _integral(v, grid)[ends]
+    D = np.column_stack((cth * path_h[0], cth * path_h[1], sth * path))
+    J = np.zeros((t_ends.size, 3, N_STATES))
     # dD/dv (common speed error) = integral of u dt
-    J[:2, V] = cth * np.trapezoid(heading, grid, axis=1)
-    J[2, V] = sth * (t_f - t0)
-    J[:, PITCH] = [-sth * path_h[0], -sth * path_h[1], cth * path]
+    J[:, :2, V] = cth * _integral(heading, grid)[:, ends].T
+    J[:, 2, V] = sth * (t_ends - t0)
+    J[:, :, PITCH] = np.column_stack((-sth * path_h[0], -sth * path_h[1], cth * path))
     # dD/dpsi0 = cos(theta) integral of v (-cos psi, -sin psi) dt
-    J[:2, YAW] = cth * np.trapezoid(v * across, grid, axis=1)
+    J[:, :2, YAW] = cth * _integral(v * across, grid)[:, ends].T
     # dD/dwz (common rate error, psi shifted by dw (t - t0)) = cos(theta) integral of v (t - t0) (-cos psi, -sin psi) dt
-    J[:2, WZ] = cth * np.trapezoid(v * (grid - t0) * across, grid, axis=1)
-    spanned = t_speed[inside_speed]
-    uncovered_s = (t_f - t0) - (float(spanned[-1] - spanned[0]) if spanned.size else 0.0)
-    return D, J, uncovered_s
+    J[:, :2, WZ] = cth * _integral(v * (grid - t0) * across, grid)[:, ends].T
+    uncovered_s = np.empty(t_ends.size)
+    for i, t_end in enumerate(t_ends):
+        spanned = t_speed[(t_speed >= t0) & (t_speed <= t_end)]
+        uncovered_s[i] = (t_end - t0) - (float(spanned[-1] - spanned[0]) if spanned.size else 0.0)
+    return D, J, psi[ends], uncovered_s
+
+
+def _integral(y, grid):
+    """Trapezoid integral of ``y`` (..., g) from ``grid[0]`` to each grid point, shape (..., g)."""
+    steps = 0.5 * (y[..., 1:] + y[..., :-1]) * np.diff(grid)
+    return np.concatenate((np.zeros(y.shape[:-1] + (1,)), np.cumsum(steps, axis=-1)), axis=-1)

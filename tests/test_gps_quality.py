@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from kalnav_cli.config import load_config
+from kalnav_cli.core.state import V, WZ, X, Y, YAW, Z
 from kalnav_cli.errors import ConfigError, LogFormatError
 from kalnav_cli.georef import nav_sigmas
 from kalnav_cli.gps_quality import hdop_sigmas, low_quality
@@ -81,9 +82,10 @@ def test_a_replay_drops_fixes_by_their_quality_and_weights_them_by_sigma_or_hdop
     t, sensor, z, sigma, skip = prepared.loop_arguments[:5]
     gps = prepared.sensors.names.index("gps")
     fixes = np.flatnonzero(sensor == gps)
-    # fix 0 sets the position, fix 4 (40 m on, the first usable one 20 m away) the yaw's course
-    assert skip[fixes].tolist() == [records.INITIALISATION, 0, records.LOW_QUALITY, records.LOW_QUALITY,
-                                    records.INITIALISATION, 0]
+    # the usable fixes up to fix 4 (40 m on, the first usable one 20 m from fix 0) are fitted for
+    # the start's position and yaw (the course); the ones the quality rules drop are not used
+    assert skip[fixes].tolist() == [records.INITIALISATION, records.INITIALISATION, records.LOW_QUALITY,
+                                    records.LOW_QUALITY, records.INITIALISATION, 0]
     np.testing.assert_allclose(sigma[fixes[1], :2], [0.3, 0.3])      # the row's own sigma, m
     np.testing.assert_allclose(sigma[fixes[4], :2], [1.5, 1.5])      # no hdop: sigma_m
     np.testing.assert_allclose(sigma[fixes[5], :2], [3.0, 3.0])      # hdop 1.5 * 2 m
@@ -165,36 +167,122 @@ def _course_log(tmp_path, rate_radps, gyro=True):
     return path
 
 
-def test_the_initial_yaw_is_the_gps_course_with_an_honest_sigma(tmp_path):
+def test_the_start_is_fitted_to_the_first_fixes_along_the_dead_reckoned_path(tmp_path):
     config_path = tmp_path / "c.toml"
     config_path.write_text(COURSE_CONFIG)
     run = replay([_course_log(tmp_path, 0.0)], load_config(config_path))
-    yaw = run.summary["initialisation"]["states"]["yaw"]
-    assert yaw["from"] == "gps course" and yaw["t"] == 0.0 and yaw["t_last"] == 3.0
-    assert yaw["baseline_m"] == pytest.approx(30.0) and yaw["turn_rad"] == 0.0
+    states = run.summary["initialisation"]["states"]
+    yaw = states["yaw"]
+    # the fixes at 0, 1, 2 and 3 s (30 m from the first): exact, so the fit is the truth
+    assert yaw["from"] == states["x"]["from"] == states["y"]["from"] == "gps course"
+    assert yaw["t"] == 0.0 and yaw["t_last"] == 3.0 and yaw["n_fixes"] == 4
+    assert yaw["baseline_m"] == pytest.approx(30.0) and yaw["rms_m"] < 1e-9
     assert math.degrees(yaw["value"]) == pytest.approx(30.0, abs=1e-9)
-    # sigma^2 = (2^2 + 2^2) / 30^2 + (sigma_gyro (t_m - t0))^2, t_m = 1.5 s
-    expected = math.sqrt(8.0 / 900.0 + (math.radians(0.2) * 1.5) ** 2)
-    assert yaw["sigma"] == pytest.approx(expected, rel=1e-12)
-    assert run.summary["sensors"]["gps"]["rejected"]["initialisation"] == 4  # fixes a and b, x and y
+    assert states["x"]["value"] == pytest.approx(0.0, abs=1e-9) and states["y"]["value"] == pytest.approx(0.0, abs=1e-9)
+    assert states["z"]["from"] == "config"  # horizontal fixes: z keeps its configured value
+    assert run.summary["sensors"]["gps"]["rejected"]["initialisation"] == 8  # the four fixes, x and y
 
 
-def test_a_turn_before_the_baseline_is_taken_out_with_the_gyro_and_counted_in_the_sigma_without(tmp_path):
+def test_a_turn_in_the_fitted_fixes_is_followed_with_the_gyro_and_counted_in_the_sigma_without(tmp_path):
     config_path = tmp_path / "c.toml"
     config_path.write_text(COURSE_CONFIG)
     rate = math.radians(10.0)
     with_gyro = replay([_course_log(tmp_path, rate)], load_config(config_path)).summary
     yaw = with_gyro["initialisation"]["states"]["yaw"]
-    # the chord points along the heading at t_m = t_last / 2 (the 30 m chord of the arc needs 4 s);
-    # the gyro takes the turn back out
-    assert yaw["t_last"] == 4.0 and yaw["turn_rad"] == pytest.approx(2.0 * rate, rel=1e-9)
-    assert math.degrees(yaw["value"]) == pytest.approx(30.0, abs=1e-6)
+    # the 30 m chord of the arc needs 4 s; the path turns with the gyro, so the fit is exact (to
+    # the trapezoids of the path)
+    assert yaw["t_last"] == 4.0 and yaw["rms_m"] < 1e-3
+    assert math.degrees(yaw["value"]) == pytest.approx(30.0, abs=1e-4)
     without = replay([_course_log(tmp_path, rate, gyro=False)],
                      load_config(config_path, ["sensors.gyro.enabled=false"])).summary
     yaw = without["initialisation"]["states"]["yaw"]
-    # no rate: the chord's yaw (20 deg off) with the configured rate sigma (2 deg/s) over 2 s
-    assert math.degrees(yaw["value"]) == pytest.approx(50.0, abs=1e-6)
+    # no rate: a straight path fitted to the arc points along its mean course, 20 deg on, and the
+    # configured rate sigma (2 deg/s) over the 2 s to the fixes' middle is in the yaw's sigma
+    assert math.degrees(yaw["value"]) == pytest.approx(50.0, abs=1.0)
     assert yaw["sigma"] > math.radians(2.0) * 2.0
+
+
+def test_the_fitted_start_has_the_covariance_of_its_errors(tmp_path):
+    """The fit's covariance is honest: over 400 seeded draws of 2 m noise on the fixes and a
+    common rate error of one gyro sigma, the errors of (x, y, yaw) at the start against the
+    noiseless fit have a mean NEES (each draw against its own P0: the noise moves the fix that
+    ends the baseline) of 3 within its 99 % band, 3 +- 2.58 sqrt(6 / 400); the yaw alone, 1 +-
+    2.58 sqrt(2 / 400)."""
+    from kalnav_cli.initialisation import initial_estimate
+
+    config_path = tmp_path / "c.toml"
+    config_path.write_text(COURSE_CONFIG)
+    prepared = prepare_replay([_course_log(tmp_path, math.radians(10.0))], load_config(config_path))
+    t, sensor, z, sigma, skip = (np.array(a) for a in prepared.loop_arguments[:5])
+    names = prepared.sensors.names
+    gps, gyro = sensor == names.index("gps"), sensor == names.index("gyro")
+    usable = (skip == 0) | (skip == records.INITIALISATION)  # as before the start consumed its readings
+    x_config, P_config = np.zeros(8), np.diag([25.0, 25.0, 25.0, 1.0, 1e-4, 1e-4, 1.0, 1e-3])
+    states = [X, Y, YAW]
+
+    def start(z_drawn):
+        init = initial_estimate("first-readings", x_config, P_config, t, sensor, z_drawn, sigma, usable,
+                                prepared.sensors, 1.0, 30.0)
+        return init.x0[states], init.P0[np.ix_(states, states)]
+
+    truth, _ = start(z)
+    rng = np.random.default_rng(7)
+    nees, nees_yaw = [], []
+    for _ in range(400):
+        drawn = z.copy()
+        drawn[gps, :2] += rng.normal(0.0, 2.0, (int(gps.sum()), 2))
+        drawn[gyro, 0] += rng.normal(0.0, sigma[gyro, 0][0])
+        x0, P0 = start(drawn)
+        e = x0 - truth
+        e[2] = math.remainder(e[2], math.tau)
+        nees.append(e @ np.linalg.solve(P0, e))
+        nees_yaw.append(e[2] ** 2 / P0[2, 2])
+    assert abs(np.mean(nees) - 3.0) < 2.58 * math.sqrt(6.0 / 400)
+    assert abs(np.mean(nees_yaw) - 1.0) < 2.58 * math.sqrt(2.0 / 400)
+
+
+@pytest.mark.parametrize("state, type_name", [(V, "encoder"), (WZ, "gyro")])
+def test_the_start_moves_with_a_common_speed_or_rate_error_as_its_correlations_say(tmp_path, state, type_name):
+    """The fit's path is dead-reckoned on the speed and rate readings: shifting all of one
+    sensor's readings by delta moves (x, y, yaw) at the start by delta P0[s, q] / P0[q, q]
+    (central differences; q the speed or the rate, which the first reading sets)."""
+    from kalnav_cli.initialisation import initial_estimate
+
+    config_path = tmp_path / "c.toml"
+    config_path.write_text(COURSE_CONFIG)
+    prepared = prepare_replay([_course_log(tmp_path, math.radians(10.0))], load_config(config_path))
+    t, sensor, z, sigma, skip = (np.array(a) for a in prepared.loop_arguments[:5])
+    usable = (skip == 0) | (skip == records.INITIALISATION)
+    shifted = sensor == prepared.sensors.names.index(type_name)
+    x_config, P_config = np.zeros(8), np.diag([25.0, 25.0, 25.0, 1.0, 1e-4, 1e-4, 1.0, 1e-3])
+
+    def start(delta):
+        drawn = z.copy()
+        drawn[shifted, 0] += delta
+        return initial_estimate("first-readings", x_config, P_config, t, sensor, drawn, sigma, usable,
+                                prepared.sensors, 1.0, 30.0)
+
+    P0 = start(0.0).P0
+    delta = 1e-5
+    moved = (start(delta).x0 - start(-delta).x0)[[X, Y, YAW]] / (2 * delta)
+    expected = P0[[X, Y, YAW], state] / P0[state, state]
+    assert np.abs(expected).max() > 0.1  # the path's start depends on it
+    np.testing.assert_allclose(moved, expected, rtol=1e-3, atol=1e-6)
+
+
+def test_fixes_with_heights_give_the_start_height_as_their_weighted_mean(tmp_path):
+    config_path = tmp_path / "c.toml"
+    config_path.write_text(COURSE_CONFIG)
+    log = _course_log(tmp_path, 0.0)
+    lines = log.read_text().splitlines()
+    lines = [lines[0] + ",z"] + [line + (",5.0" if ",gps," in line else ",") for line in lines[1:]]
+    log.write_text("\n".join(lines) + "\n")
+    prepared = prepare_replay([log], load_config(config_path))
+    record = prepared.initialisation["states"]
+    P0 = prepared.loop_arguments[11]
+    # level (pitch 0): the path does not climb, so z0 = the fixes' mean, variance sigma_z^2 / 4
+    assert record["z"]["from"] == "gps course" and record["z"]["value"] == pytest.approx(5.0, abs=1e-12)
+    assert P0[Z, Z] == pytest.approx(9.0 / 4 + P0[Z, 4] ** 2 / P0[4, 4], rel=1e-9)
 
 
 def test_a_log_without_quality_columns_carries_no_quality_block_and_its_fixes_fail_the_rules_that_are_on(tmp_path):

@@ -83,12 +83,11 @@ def test_interpolated_rows_are_unusable_and_the_yaw_comes_from_the_gps_course(fo
     assert abs(np.degrees(yaw["value"]) + 30.4) < 3 * np.degrees(yaw["sigma"])
 
 
-def test_the_late_first_fix_is_moved_back_to_the_start(folder):
-    # 0027's first 1.4 s are unusable rows; the first fix (2.0 s) is moved back along vf and wu. The
-    # nav frame's origin is the OXTS position of the first row (t0): the start is within 2 sigma of it
-    # (4.8 m, sigma 4.4 m; the fix as it was: 20.8 m off).
+def test_the_start_is_fitted_to_the_first_fixes_from_the_first_row(folder):
+    # 0027's first 1.4 s are unusable rows; the fixes of the first 100 m (from 2.0 s) are fitted
+    # along the vf/wu path from the first row (t0), whose OXTS position is the nav frame's origin
     states = scored(folder, "0027")["summary"]["initialisation"]["states"]
-    assert states["x"]["t"] > 2.0 and np.hypot(states["x"]["dead_reckoned_m"], states["y"]["dead_reckoned_m"]) > 16.0
+    assert states["x"]["from"] == "gps course" and states["x"]["t"] > 2.0 and states["yaw"]["n_fixes"] >= 20
     assert np.hypot(states["x"]["value"], states["y"]["value"]) < 2 * states["x"]["sigma"]
 
 
@@ -108,18 +107,19 @@ def test_max_error_in_the_60_s_outage(folder, drive):
 
 @pytest.mark.parametrize("drive", [
     pytest.param("0033", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 1.18 m (1.27 m without the lags): the first 10 s (the first fix's 2 m noise) and the "
-        "15 s after the outage are 59 % of the mean square, 0.86 m without them; in between the filter "
+        "measured 1.07 m (1.18 m with the start from the first fix and a 50 m chord, 1.27 m without the "
+        "lags as well): the first 10 s and the 15 s after the outage are 50 % of the mean square (the first "
+        "10 s 9 %), 0.86 m without them; in between the filter "
         "averages the equivalent of 7-9 fixes of 2 m"))),
     pytest.param("0027", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 1.09 m (1.13 m without the lags, 1.46 m before process_noise.rate_gap_s and the "
+        "measured 1.05 m (1.09 m with the start from the first fix, 1.13 m without the lags, 1.46 m before process_noise.rate_gap_s and the "
         "lateral weight): the start "
         "(4.8 m off, the first fix's noise), the recovery after the outage and the runs after the "
         "interpolated gaps in turns (errors to 3-5 m for a few s)"))),
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 2.45 m (2.56 m without the lags): from 89.9 to 100.4 s the OXTS moves the car 27 m sideways (vl down to "
+        "measured 2.42 m (2.45 m with the start from the first fix, 2.56 m without the lags): from 89.9 to 100.4 s the OXTS moves the car 27 m sideways (vl down to "
         "-2.9 m/s with wu = 0 and no lateral acceleration: its own correction), which vf and wu cannot "
-        "follow (errors to 19 m until 115 s); without 89.9-115 s it would be 1.29 m: along-track "
+        "follow (errors to 19 m until 115 s); without 89.9-115 s it would be 1.25 m: along-track "
         "offsets of 2-3 m for 30 s where the OXTS is in posmode 4 at 0.7-1 m accuracy"))),
 ])
 def test_rms_error_outside_the_outage(folder, drive):
@@ -127,10 +127,10 @@ def test_rms_error_outside_the_outage(folder, drive):
 
 
 @pytest.mark.parametrize("drive", [
-    "0033",  # measured 0.987 (0.946 without the lags of vf and wu, 0.905 with Kelly's lateral weight 0.1)
+    "0033",  # measured 0.994 (0.946 without the lags of vf and wu, 0.905 with Kelly's lateral weight 0.1)
     "0027",  # measured 0.973 (0.944 without the lags, 0.820 before process_noise.rate_gap_s)
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 0.771 (0.686 without the lags): the OXTS's 27 m sideways move at 90-100 s and the 15 s after it, and along-track "
+        "measured 0.773 (0.686 without the lags): the OXTS's 27 m sideways move at 90-100 s and the 15 s after it, and along-track "
         "offsets of 1.5-3 m (120-190, 300-350, 430-470 s) against a position sigma of 0.5-0.8 m where "
         "the OXTS is in posmode 4 (0.5-1 m accuracy) and its position moves along track apart from vf "
         "(0.21 m RMS in 1 s, against 0.07-0.08 m on 0033 and 0027)"))),

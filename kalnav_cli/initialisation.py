@@ -50,8 +50,8 @@ The filter starts at the first event time ``t0`` with ``x0``, ``P0``:
     moves the path and the fit with it (``d theta / d q = N^-1 sum J_i^T W_i R d(d_i)/dq``), kept
     as correlations with those states. The unmodelled acceleration over time no speed reading
     spans is, for the part every fix shares (a gap at the start), the start's own position
-    variance and, for the rest, each fix's. When every fix has a height, ``z`` at ``t0`` is the
-    weighted mean of ``f_z - d_z``. Without a gyro the path does not turn (the configured rate,
+    variance and, for the rest, each fix's. When fixes have a height, ``z`` at ``t0`` is the
+    weighted mean of their ``f_z - d_z``. Without a gyro the path does not turn (the configured rate,
     with its sigma). Every fitted fix is consumed; the records of the fitted states name their
     source ``"<sensor> course"``, the yaw's adds ``baseline_m`` (from ``a`` to ``b``),
     ``t_last`` (of ``b``), ``n_fixes`` and ``rms_m`` (the fit's horizontal residual).
@@ -233,7 +233,7 @@ def _course_fit(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, baseli
 
 
 def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, s):
-    """Fit ``(x, y, yaw)`` at ``t[0]`` (and ``z`` when every fix has it) to ``fixes`` of sensor
+    """Fit ``(x, y, yaw)`` at ``t[0]`` (and ``z`` when fixes have it) to ``fixes`` of sensor
     ``s`` along the dead-reckoned path; set them and their covariance in ``x0``, ``P0``.
 
     With ``d_i`` the path from ``t0`` to fix ``i`` at yaw 0 plus the antenna's lever arm there,
@@ -250,7 +250,7 @@ def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, 
     at_zero = x0.copy()
     at_zero[YAW] = 0.0
     D, J_path, turn, uncovered_s = _path(t0, t[fixes], at_zero, t[speeds], z[speeds, 0], t[rates], z[rates, 0])
-    with_z = bool(np.isfinite(z[fixes, 2]).all() and np.isfinite(sigma[fixes, 2]).all())
+    has_z = np.isfinite(z[fixes, 2]) & np.isfinite(sigma[fixes, 2])
     # the antenna's offset from the state point at each fix, at yaw 0 (the model's own h at r = 0)
     d = D.copy()
     H = np.zeros(N_STATES)
@@ -282,10 +282,10 @@ def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, 
         A[states, q] = cov @ moved
     x0[X], x0[Y], x0[YAW] = r0[0], r0[1], float(np.angle(np.exp(1j * psi0)))
     blocks = [(states, cov)]
-    if with_z:
-        # z0 = weighted mean of f_z - d_z: d z0 / d q = -sum w d(d_z)/dq / sum w
-        w_z = weight[:, 2]
-        x0[Z] = float(np.sum(w_z * (f[:, 2] - d[:, 2])) / np.sum(w_z))
+    if has_z.any():
+        # z0 = weighted mean of f_z - d_z over the fixes with a height: d z0 / d q = -sum w d(d_z)/dq / sum w
+        w_z = np.where(has_z, weight[:, 2], 0.0)
+        x0[Z] = float(np.sum(w_z * np.where(has_z, f[:, 2] - d[:, 2], 0.0)) / np.sum(w_z))
         A[Z, :] = 0.0
         for q in (V, PITCH, WZ):
             A[Z, q] = -float(np.sum(w_z * J_path[:, 2, q]) / np.sum(w_z))

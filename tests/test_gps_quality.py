@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from kalnav_cli.config import load_config
-from kalnav_cli.core.state import V, WZ, X, Y, YAW, Z
+from kalnav_cli.core.state import PITCH, V, WZ, X, Y, YAW, Z
 from kalnav_cli.errors import ConfigError, LogFormatError
 from kalnav_cli.georef import nav_sigmas
 from kalnav_cli.gps_quality import hdop_sigmas, low_quality
@@ -270,19 +270,23 @@ def test_the_start_moves_with_a_common_speed_or_rate_error_as_its_correlations_s
     np.testing.assert_allclose(moved, expected, rtol=1e-3, atol=1e-6)
 
 
-def test_fixes_with_heights_give_the_start_height_as_their_weighted_mean(tmp_path):
+@pytest.mark.parametrize("with_height", [4, 2])
+def test_fixes_with_heights_give_the_start_height_as_their_weighted_mean(tmp_path, with_height):
     config_path = tmp_path / "c.toml"
     config_path.write_text(COURSE_CONFIG)
     log = _course_log(tmp_path, 0.0)
     lines = log.read_text().splitlines()
-    lines = [lines[0] + ",z"] + [line + (",5.0" if ",gps," in line else ",") for line in lines[1:]]
+    fixes = [i for i, line in enumerate(lines) if ",gps," in line]
+    heights = set(fixes[:4:4 // with_height])  # of the four fitted fixes: all, or the first and third
+    lines = [lines[0] + ",z"] + [line + (",5.0" if i in heights else ",") for i, line in enumerate(lines) if i > 0]
     log.write_text("\n".join(lines) + "\n")
     prepared = prepare_replay([log], load_config(config_path))
     record = prepared.initialisation["states"]
     P0 = prepared.loop_arguments[11]
-    # level (pitch 0): the path does not climb, so z0 = the fixes' mean, variance sigma_z^2 / 4
+    # level (pitch 0): the path does not climb, so z0 = the heights' mean, variance sigma_z^2 / n
+    # plus the pitch's share (the path's height is its length times sin(pitch))
     assert record["z"]["from"] == "gps course" and record["z"]["value"] == pytest.approx(5.0, abs=1e-12)
-    assert P0[Z, Z] == pytest.approx(9.0 / 4 + P0[Z, 4] ** 2 / P0[4, 4], rel=1e-9)
+    assert P0[Z, Z] == pytest.approx(9.0 / with_height + P0[Z, PITCH] ** 2 / P0[PITCH, PITCH], rel=1e-9)
 
 
 def test_a_log_without_quality_columns_carries_no_quality_block_and_its_fixes_fail_the_rules_that_are_on(tmp_path):

@@ -6,7 +6,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from kalnav_cli.errors import OutputError
-from kalnav_cli.io.writers import read_table, write_run, write_table
+from kalnav_cli.io.writers import RunWriter, read_table, write_run, write_table
 
 
 def columns():
@@ -45,6 +45,21 @@ def test_parquet_has_no_pandas_metadata_and_fixed_encoding(tmp_path):
     chunks = [meta.row_group(0).column(i) for i in range(meta.num_columns)]
     encodings = {chunk.path_in_schema: chunk.encodings for chunk in chunks}
     assert "RLE_DICTIONARY" in encodings["sensor"] and "RLE_DICTIONARY" not in encodings["t"]
+    # floats byte stream split, integers and booleans not
+    assert "BYTE_STREAM_SPLIT" in encodings["t"] and "BYTE_STREAM_SPLIT" in encodings["x"]
+    assert not any("BYTE_STREAM_SPLIT" in encodings[name] for name in ("n", "ok", "sensor"))
+
+
+def test_chunked_parquet_tables_have_the_same_encodings(tmp_path):
+    with RunWriter(tmp_path / "run", "parquet") as run:
+        run.append("states", columns())
+        run.append("states", columns())
+        out = run.finish({})
+    meta = pq.ParquetFile(out / "states.parquet").metadata
+    encodings = {meta.row_group(0).column(i).path_in_schema: meta.row_group(0).column(i).encodings
+                 for i in range(meta.num_columns)}
+    assert "BYTE_STREAM_SPLIT" in encodings["x"] and "RLE_DICTIONARY" in encodings["sensor"]
+    assert read_table(out / "states.parquet")["x"].size == 2 * len(columns()["x"])
 
 
 @pytest.mark.parametrize("fmt", ["parquet", "csv"])

@@ -27,7 +27,7 @@ from kalnav_cli.io.tables import file_format
 #: File extension of each output table format.
 TABLE_EXTENSIONS = {"parquet": ".parquet", "csv": ".csv"}
 
-#: Fixed Parquet writer options (dictionary encoding is chosen per table: text columns only).
+#: Fixed Parquet writer options (the encodings are chosen per table, :func:`_encodings`).
 PARQUET_OPTIONS = {
     "version": "2.6",
     "compression": "zstd",
@@ -180,9 +180,8 @@ class TableWriter:
             if self.fmt == "csv":
                 self.writer = pacsv.CSVWriter(str(self.path), table.schema)
             else:
-                text = [field.name for field in table.schema if pa.types.is_string(field.type)]
                 options = {k: v for k, v in PARQUET_OPTIONS.items() if k != "row_group_size"}
-                self.writer = pq.ParquetWriter(str(self.path), table.schema, use_dictionary=text, **options)
+                self.writer = pq.ParquetWriter(str(self.path), table.schema, **_encodings(table.schema), **options)
         elif table.schema != self.schema:
             raise OutputError(f"{self.path}: a chunk's columns differ from the first chunk's")
         if self.fmt == "csv":
@@ -292,7 +291,8 @@ def write_table(path, columns: dict, fmt: str):
         Column name -> 1-D numpy array (float, int, bool) or list/array of str, all of one
         length; the dict order is the column order.
     fmt : str
-        ``"parquet"`` (zstd, fixed options, dictionary encoding for text columns only) or
+        ``"parquet"`` (zstd, fixed options, dictionary encoding for text columns, byte stream split
+        for floats: :func:`_encodings`) or
         ``"csv"`` (header row, floats in shortest round-trip form, NaN as ``nan``).
 
     Raises
@@ -305,8 +305,16 @@ def write_table(path, columns: dict, fmt: str):
     if fmt == "csv":
         pacsv.write_csv(table, str(path))
         return
-    text = [field.name for field in table.schema if pa.types.is_string(field.type)]
-    pq.write_table(table, str(path), use_dictionary=text, **PARQUET_OPTIONS)
+    pq.write_table(table, str(path), **_encodings(table.schema), **PARQUET_OPTIONS)
+
+
+def _encodings(schema) -> dict:
+    """The Parquet encodings of a table's columns: dictionary encoding for text, byte stream
+    split for floats (their bytes regrouped by significance, which zstd compresses better and
+    faster: measured on the 1-hour bench replay's tables, 177 -> 153 MB and 0.82 -> 0.71 s to
+    write, reading twice as fast)."""
+    return {"use_dictionary": [field.name for field in schema if pa.types.is_string(field.type)],
+            "use_byte_stream_split": [field.name for field in schema if pa.types.is_floating(field.type)]}
 
 
 def _arrow_table(path, columns: dict) -> pa.Table:

@@ -84,7 +84,7 @@ def folder(tmp: str) -> dict:
     text = CONFIG.read_text()
     for old, new in (('match = "gnss_ublox_fix.csv"', 'match = "pose_ground_truth.csv"'),
                      ('"gps.height" = "alt_m"', '"gps.height" = "height_m"'),
-                     ("sigma_m = [0.5, 0.5, 1.5]", "sigma_m = [0.1, 0.1, 0.1]")):
+                     ("sigma_m = [1.2, 1.2, 2.5]", "sigma_m = [0.1, 0.1, 0.1]")):
         assert old in text
         text = text.replace(old, new)
     (tmp / "pose.toml").write_text(text)

@@ -149,6 +149,8 @@ def test_rms_against_the_reference_pose_with_the_estimated_latency(comma):
     report = scored(comma, comma["ublox"]["out"], "all-gps")
     print(f"RMS {report['rms_m']:.3f} m, max {report['max_m']:.3f} m, coverage {report['coverage']:.3f}")
     assert report["rms_m"] <= 0.5
+    # honest about it: the fixes' slow error is in their sigma (0.946; 0.139 with 0.5 m as white noise)
+    assert 0.85 <= report["coverage"] <= 0.99
 
 
 @needs_data

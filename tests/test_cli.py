@@ -866,3 +866,14 @@ def test_progress_bar_is_quiet_for_short_replays_and_draws_for_long_ones(capsys,
     bar.close()
     err = capsys.readouterr().err
     assert " 25.0%" in err and "100.0%" in err and err.endswith("\n")
+
+
+@pytest.mark.parametrize("cached, quiet, said", [(False, False, True), (True, False, False), (False, True, False)])
+def test_a_replay_says_when_it_compiles_the_loop_first(tmp_path, monkeypatch, cached, quiet, said):
+    from kalnav_cli.replay import engine
+
+    monkeypatch.setattr(engine, "loop_is_cached", lambda: cached)
+    log = tmp_path / "log.csv"
+    log.write_text(long_csv([(0.0, "encoder", {"v": 1.0}), (0.1, "encoder", {"v": 1.0})]))
+    result = invoke(["replay", log, "--out", tmp_path / "run", *(["-q"] if quiet else [])])
+    assert ("compiling the replay loop for this machine, once" in result.stderr) == said

@@ -90,3 +90,25 @@ def test_the_allocation_free_fix_model_equals_its_matrix_form():
             want[4:7] = [np.cross(u, lever_nav)[c] for u in axes]
             np.testing.assert_allclose(gps.predict(x, params, c), x[c] + lever_nav[c], rtol=1e-14, atol=1e-12)
             np.testing.assert_allclose(H, want, rtol=1e-14, atol=1e-14)
+
+
+def test_is_cached_tells_a_cold_cache_from_a_filled_one(tmp_path, monkeypatch):
+    """kalnav_cli.core.jit.is_cached reads numba's index of a cached function: False before the
+    first call compiled it, True after (a function of a module of its own, cached in tmp_path)."""
+    import importlib
+
+    import numba
+
+    from kalnav_cli.core.jit import is_cached
+
+    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
+        pytest.skip("nothing is compiled under NUMBA_DISABLE_JIT")
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path / "cache"))
+    (tmp_path / "kalnav_cache_probe.py").write_text(
+        "from kalnav_cli.core.jit import jit\n\n@jit\ndef twice(a):\n    return 2.0 * a\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    probe = importlib.import_module("kalnav_cache_probe")
+    assert not is_cached(probe.twice)
+    assert probe.twice(1.5) == 3.0
+    assert is_cached(probe.twice)
+    assert is_cached(lambda: None)  # not a compiled function: nothing to compile

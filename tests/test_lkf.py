@@ -228,6 +228,18 @@ def test_run_filter_checks_the_reference():
         _run_straight(reference=(np.array([0.0, 0.0, 40.0]), np.zeros((3, 8))))
 
 
+def test_a_read_only_reference_reaches_the_loop_as_writable_arrays():
+    """A reference read zero-copy from a table is read-only; the loop gets a copy of its own,
+    so that it runs with the loop's one compiled signature instead of compiling another."""
+    from kalnav_cli.replay.engine import _reference_arrays
+
+    t, x = np.array([0.0, 1.0, 2.0]), np.zeros((3, 8))
+    t.flags.writeable = x.flags.writeable = False
+    ref_t, ref_x = _reference_arrays((t, x))
+    assert ref_t.flags.writeable and ref_x.flags.writeable and ref_x.flags.c_contiguous
+    np.testing.assert_array_equal(ref_t, t)
+
+
 # --- the pipeline ---------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

@@ -3,7 +3,7 @@ logs, written as a new config (and ``--report DIR``)."""
 
 import click
 
-from kalnav_cli.cli.options import config_option
+from kalnav_cli.cli.options import config_option, note_first_compile
 
 
 @click.command()
@@ -32,6 +32,8 @@ def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, aug
     from kalnav_cli.config import load_config
 
     window = {} if odometry_window_s is None else {"odometry_window_s": odometry_window_s}
+    if augmented:
+        note_first_compile("kalnav calibrate")
     run = run_calibration(logs, load_config(config_path), reference_path, sort=sort, augmented=augmented, **window)
     path = write_calibrated_config(run, out_path, force=force)
     estimates = run.calibration.estimates

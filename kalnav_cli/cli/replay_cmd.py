@@ -6,7 +6,7 @@ import time
 import click
 
 from kalnav_cli.cli.options import (
-    alteration_options, config_option, force_option, format_option, out_option, set_option,
+    alteration_options, config_option, force_option, format_option, note_first_compile, out_option, set_option,
 )
 
 
@@ -36,6 +36,8 @@ def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, stric
     from kalnav_cli.pipeline import replay_to_folder
 
     alterations = parse_alterations(**what_if)
+    if not quiet:
+        note_first_compile()
     progress = ProgressBar() if not quiet and sys.stderr.isatty() else None
     try:
         result = replay_to_folder(

@@ -47,7 +47,9 @@ def _cache_dir() -> str:
     return str(Path(tempfile.gettempdir()) / leaf)
 
 
-numba.config.CACHE_DIR = _cache_dir()
+#: Where the compiled functions are cached (module docstring).
+CACHE_DIR = _cache_dir()
+numba.config.CACHE_DIR = CACHE_DIR
 
 
 def _noalias_option() -> dict:
@@ -116,3 +118,17 @@ def jit_loop(func):
     source run as Python.
     """
     return numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False, **_NOALIAS)(func)
+
+
+def is_cached(function) -> bool:
+    """Whether the on-disk cache holds compiled code of ``function`` (decorated here), so that
+    its first call loads it instead of compiling: False on the first run after an install or an
+    upgrade (the cache folder is named after the sources), when the loop takes about two minutes
+    to compile. Reads the index file numba's cache keeps for the function (an internal of
+    numba's caching: where that is not there, and under ``NUMBA_DISABLE_JIT``, True)."""
+    try:
+        index_path = function._cache._cache_file._index_path
+    except AttributeError:
+        return True
+    return os.path.exists(index_path)
+

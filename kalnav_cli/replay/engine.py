@@ -29,7 +29,7 @@ from kalnav_cli.core.ekf import (
     apply_components, clamp_pitch, covariance_is_valid, decorrelate, predict_with, predict_work, project,
 )
 from kalnav_cli.core.correlation import BLOCK_WIDTH, propagate_blocks
-from kalnav_cli.core.jit import jit, jit_cold, jit_loop
+from kalnav_cli.core.jit import is_cached, jit, jit_cold, jit_loop
 from kalnav_cli.core.kinematics import TRANSITION_JACOBIAN
 from kalnav_cli.core.linearised import linearised_prediction, linearised_work, predict_linearised, reference_at
 from kalnav_cli.core.state import N_STATES, PITCH, WZ
@@ -456,6 +456,13 @@ def replay_events(
     carry[_ROW] = row + carry[_ROW_BASE]
 
 
+def loop_is_cached() -> bool:
+    """Whether the compiled replay loop is in the cache (:func:`~kalnav_cli.core.jit.is_cached`):
+    False before the first replay after an install or upgrade, which compiles it (about two
+    minutes on the bench machine; README: Performance)."""
+    return is_cached(replay_events)
+
+
 def run_filter(
     event_t, event_sensor, event_z, event_sigma, event_skip,
     sensor_code, sensor_dim, sensor_params, sensor_angle, sensor_gate,
@@ -654,11 +661,13 @@ def _augmentation_arrays(augmentation, n_sensors, n_states, reference):
 
 def _reference_arrays(reference):
     """The loop's reference arrays: none (no rows) for the extended filter, else the track as
-    contiguous floats, checked for shape and order (ValueError)."""
+    contiguous floats of its own, checked for shape and order (ValueError). A copy: a read-only
+    array (a table's column read zero-copy) would be another signature of the loop, compiled
+    again from scratch (about two minutes) and cached beside the first."""
     if reference is None:
         return np.zeros(0), np.zeros((0, N_STATES))
-    ref_t = np.ascontiguousarray(reference[0], dtype=float)
-    ref_x = np.ascontiguousarray(reference[1], dtype=float)
+    ref_t = np.array(reference[0], dtype=float, order="C")
+    ref_x = np.array(reference[1], dtype=float, order="C")
     if ref_t.ndim != 1 or ref_t.shape[0] < 2 or ref_x.shape != (ref_t.shape[0], N_STATES):
         raise ValueError(f"reference: expected times (m,) and states (m, 8) with m >= 2, got {ref_t.shape} "
                          f"and {ref_x.shape}")

@@ -215,8 +215,8 @@ FILTER_INITIAL = Table("filter.initial", "Initial state and its standard deviati
         "Standard deviation of pitch, roll and yaw.", "deg", ge(0)),
     Key("sigma_yaw_rate_degps", NUMBER, 5.0, "Standard deviation of the yaw rate.", "deg/s", ge(0)),
     Key("course_baseline_m", NUMBER, 20.0,
-        "init = first-readings without a compass or AHRS yaw: the yaw is the course of the first position fixes "
-        "over at least this distance (README: Initialisation).", "m", gt(0)),
+        "init = first-readings without a compass or AHRS yaw: the yaw and position at the start are fitted to the "
+        "first position fixes over at least this distance (README: Initialisation).", "m", gt(0)),
 ))
 
 PROCESS_NOISE = Table("process_noise", "Per-step process noise of the body-frame model (SPEC 5).", (

@@ -52,7 +52,10 @@ The filter starts at the first event time ``t0`` with ``x0``, ``P0``:
     spans is, for the part every fix shares (a gap at the start), the start's own position
     variance and, for the rest, each fix's. When fixes have a height, ``z`` at ``t0`` is the
     weighted mean of their ``f_z - d_z``. Without a gyro the path does not turn (the configured rate,
-    with its sigma). Every fitted fix is consumed; the records of the fitted states name their
+    with its sigma). Without a speed reading up to fix ``b`` there is no path: the yaw is the
+    chord's, ``atan2(-dx, dy)`` from ``a`` to ``b``, less the rate's turn from ``t0`` to the middle
+    of the two, with variance ``(s_a^2 + s_b^2) / L^2 + P_wz (t_m - t0)^2``; only ``b`` is consumed,
+    and the position comes from the first fix as above (``method`` ``"chord"``, else ``"fit"``). Every fitted fix is consumed; the records of the fitted states name their
     source ``"<sensor> course"``, the yaw's adds ``baseline_m`` (from ``a`` to ``b``),
     ``t_last`` (of ``b``), ``n_fixes`` and ``rms_m`` (the fit's horizontal residual).
 
@@ -190,7 +193,7 @@ def initial_estimate(mode, x_config, P_config, t, sensor, z, sigma, usable, sens
         for k, name in enumerate(STATE_NAMES)
     }
     if course is not None:
-        states["yaw"] |= {key: course[key] for key in ("baseline_m", "t_last", "n_fixes", "rms_m")}
+        states["yaw"] |= {key: course[key] for key in ("method", "baseline_m", "t_last", "n_fixes", "rms_m")}
     for k, moved_m in dead_reckoned.items():
         states[STATE_NAMES[k]]["dead_reckoned_m"] = moved_m
     return Initialisation(x0, P0, np.unique(np.array(used, dtype=np.int64)), {"mode": mode, "states": states})
@@ -228,8 +231,36 @@ def _course_fit(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, baseli
             far = np.flatnonzero(np.hypot(z[fixes, 0] - z[a, 0], z[fixes, 1] - z[a, 1]) >= baseline_m)
             if far.size:
                 chosen = fixes[:far[0] + 1]
+                speeds = _readings(("encoder", "doppler"), sensor, z, usable, sensors)
+                if not np.any(t[speeds] <= t[chosen[-1]]):
+                    # no path to fit along: the chord of the first and the last fix
+                    return _chord_start(t, sensor, z, sigma, usable, sensors, x0, P0, chosen[0], chosen[-1], s)
                 return _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, chosen, s)
     return None
+
+
+def _chord_start(t, sensor, z, sigma, usable, sensors, x0, P0, a, b, s):
+    """Yaw at ``t[0]`` from the chord of fixes ``a`` and ``b`` of sensor ``s`` (no speed reading
+    to dead-reckon a path by; module docstring), set in ``x0`` and ``P0``; the account."""
+    dx, dy = z[b, 0] - z[a, 0], z[b, 1] - z[a, 1]
+    length = float(np.hypot(dx, dy))
+    # Kelly's yaw of the direction (dx, dy): (-sin psi, cos psi) = (dx, dy) / L
+    psi_chord = np.arctan2(-dx, dy)
+    across = np.array([-dy, dx]) / length
+    # variance of the chord's direction: the fixes' variances across it over L^2
+    chord_variance = (np.sum((across * sigma[a, :2]) ** 2) + np.sum((across * sigma[b, :2]) ** 2)) / length**2
+    t0, t_mid = float(t[0]), 0.5 * (float(t[a]) + float(t[b]))
+    rates = _readings(("gyro",), sensor, z, usable, sensors)
+    grid = np.concatenate(([t0], t[rates][(t[rates] > t0) & (t[rates] < t_mid)], [t_mid]))
+    # turn = integral of wz from t0 to t_m (through the gyro readings; the initial rate without)
+    turn = float(np.trapezoid(np.interp(grid, t[rates], z[rates, 0]) if rates.size else np.full(grid.size, x0[WZ]),
+                              grid))
+    # yaw(t0) = psi_chord - turn;  sigma^2 = (s_a^2 + s_b^2) / L^2 + (sigma_w (t_m - t0))^2
+    x0[YAW] = float(np.angle(np.exp(1j * (psi_chord - turn))))
+    P0[YAW, :] = P0[:, YAW] = 0.0
+    P0[YAW, YAW] = chord_variance + P0[WZ, WZ] * (t_mid - t0) ** 2
+    return {"sensor": sensors.names[s], "states": [YAW], "fixes": [int(b)], "method": "chord",
+            "t_first": float(t[a]), "t_last": float(t[b]), "n_fixes": 2, "baseline_m": length, "rms_m": None}
 
 
 def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, s):
@@ -300,7 +331,7 @@ def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, 
             P0[k, k] += (0.5 * a_max_mps2 * shared_s**2) ** 2
     P0[:, :] = 0.5 * (P0 + P0.T)  # exactly symmetric
     residual = f[:, :2] - (r0 + d[:, :2] @ R.T)
-    return {"sensor": sensors.names[s], "states": states, "fixes": [int(e) for e in fixes],
+    return {"sensor": sensors.names[s], "states": states, "fixes": [int(e) for e in fixes], "method": "fit",
             "t_first": float(t[fixes[0]]), "t_last": float(t[fixes[-1]]), "n_fixes": int(fixes.size),
             "baseline_m": float(np.hypot(*(f[-1, :2] - f[0, :2]))),
             "rms_m": float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))}

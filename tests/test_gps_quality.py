@@ -175,7 +175,7 @@ def test_the_start_is_fitted_to_the_first_fixes_along_the_dead_reckoned_path(tmp
     yaw = states["yaw"]
     # the fixes at 0, 1, 2 and 3 s (30 m from the first): exact, so the fit is the truth
     assert yaw["from"] == states["x"]["from"] == states["y"]["from"] == "gps course"
-    assert yaw["t"] == 0.0 and yaw["t_last"] == 3.0 and yaw["n_fixes"] == 4
+    assert yaw["t"] == 0.0 and yaw["t_last"] == 3.0 and yaw["n_fixes"] == 4 and yaw["method"] == "fit"
     assert yaw["baseline_m"] == pytest.approx(30.0) and yaw["rms_m"] < 1e-9
     assert math.degrees(yaw["value"]) == pytest.approx(30.0, abs=1e-9)
     assert states["x"]["value"] == pytest.approx(0.0, abs=1e-9) and states["y"]["value"] == pytest.approx(0.0, abs=1e-9)
@@ -200,6 +200,25 @@ def test_a_turn_in_the_fitted_fixes_is_followed_with_the_gyro_and_counted_in_the
     # configured rate sigma (2 deg/s) over the 2 s to the fixes' middle is in the yaw's sigma
     assert math.degrees(yaw["value"]) == pytest.approx(50.0, abs=1.0)
     assert yaw["sigma"] > math.radians(2.0) * 2.0
+
+
+@pytest.mark.parametrize("rate_degps", [0.0, 10.0])
+def test_without_a_speed_reading_the_yaw_is_the_chord_of_two_fixes(tmp_path, rate_degps):
+    """No path to fit along (the encoder disabled): the chord from the first fix to the first
+    one 30 m from it points along the heading at their middle; the gyro's turn from the start to
+    there is taken out. Variance (s_a^2 + s_b^2) / L^2 + P_wz (t_m - t0)^2."""
+    config_path = tmp_path / "c.toml"
+    config_path.write_text(COURSE_CONFIG)
+    rate = math.radians(rate_degps)
+    run = replay([_course_log(tmp_path, rate)], load_config(config_path, ["sensors.encoder.enabled=false"]))
+    states = run.summary["initialisation"]["states"]
+    yaw = states["yaw"]
+    assert yaw["method"] == "chord" and yaw["n_fixes"] == 2 and states["x"]["from"] == "gps"
+    assert math.degrees(yaw["value"]) == pytest.approx(30.0, abs=1e-6)
+    t_mid = yaw["t_last"] / 2
+    expected = math.sqrt((2 * 2.0**2) / yaw["baseline_m"] ** 2 + (math.radians(0.2) * t_mid) ** 2)
+    assert yaw["sigma"] == pytest.approx(expected, rel=1e-9)
+    assert run.summary["sensors"]["gps"]["rejected"]["initialisation"] == 4  # fix a (the position) and b
 
 
 def test_the_fitted_start_has_the_covariance_of_its_errors(tmp_path):

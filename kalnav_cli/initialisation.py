@@ -231,11 +231,11 @@ def _course_fit(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, baseli
             far = np.flatnonzero(np.hypot(z[fixes, 0] - z[a, 0], z[fixes, 1] - z[a, 1]) >= baseline_m)
             if far.size:
                 chosen = fixes[:far[0] + 1]
-                speeds = _readings(("encoder", "doppler"), sensor, z, usable, sensors)
-                if not np.any(t[speeds] <= t[chosen[-1]]):
-                    # no path to fit along: the chord of the first and the last fix
-                    return _chord_start(t, sensor, z, sigma, usable, sensors, x0, P0, chosen[0], chosen[-1], s)
-                return _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, chosen, s)
+                fitted = _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, chosen, s)
+                if fitted is not None:
+                    return fitted
+                # no path to fit along: the chord of the first and the last fix
+                return _chord_start(t, sensor, z, sigma, usable, sensors, x0, P0, chosen[0], chosen[-1], s)
     return None
 
 
@@ -265,7 +265,10 @@ def _chord_start(t, sensor, z, sigma, usable, sensors, x0, P0, a, b, s):
 
 def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, s):
     """Fit ``(x, y, yaw)`` at ``t[0]`` (and ``z`` when fixes have it) to ``fixes`` of sensor
-    ``s`` along the dead-reckoned path; set them and their covariance in ``x0``, ``P0``.
+    ``s`` along the dead-reckoned path; set them and their covariance in ``x0``, ``P0`` and
+    return the account. None, changing nothing, when there is no path to fit along: no speed
+    reading up to the last fix, or a path from the first fix to the last under half the fixes'
+    own distance (speeds that do not show the motion the fixes do).
 
     With ``d_i`` the path from ``t0`` to fix ``i`` at yaw 0 plus the antenna's lever arm there,
     fix ``i`` is ``f_i = r0 + R(psi0) d_i + n_i`` (``R`` the rotation about the vertical);
@@ -277,6 +280,8 @@ def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, 
     """
     t0 = float(t[0])
     speeds = _readings(("encoder", "doppler"), sensor, z, usable, sensors)
+    if not np.any(t[speeds] <= t[fixes[-1]]):
+        return None
     rates = _readings(("gyro",), sensor, z, usable, sensors)
     at_zero = x0.copy()
     at_zero[YAW] = 0.0
@@ -292,6 +297,8 @@ def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, 
         for c in range(3):
             d[i, c] += measure(sensors.code[s], c, pose, sensors.params[s], H)
     f = z[fixes]
+    if np.hypot(*(d[-1, :2] - d[0, :2])) < 0.5 * np.hypot(*(f[-1, :2] - f[0, :2])):
+        return None
     # the unmodelled acceleration a_max g^2 / 2 over the time g no speed reading spans: the part
     # every fix shares (a gap at the start) moves the whole path, so it goes onto the start; the
     # rest onto each fix's variance per axis

@@ -202,15 +202,20 @@ def test_a_turn_in_the_fitted_fixes_is_followed_with_the_gyro_and_counted_in_the
     assert yaw["sigma"] > math.radians(2.0) * 2.0
 
 
-@pytest.mark.parametrize("rate_degps", [0.0, 10.0])
-def test_without_a_speed_reading_the_yaw_is_the_chord_of_two_fixes(tmp_path, rate_degps):
-    """No path to fit along (the encoder disabled): the chord from the first fix to the first
-    one 30 m from it points along the heading at their middle; the gyro's turn from the start to
-    there is taken out. Variance (s_a^2 + s_b^2) / L^2 + P_wz (t_m - t0)^2."""
+@pytest.mark.parametrize("rate_degps, encoder", [(0.0, "off"), (10.0, "off"), (10.0, "standing")])
+def test_without_a_speed_reading_the_yaw_is_the_chord_of_two_fixes(tmp_path, rate_degps, encoder):
+    """No path to fit along (the encoder disabled, or reading 0 while the fixes move): the chord
+    from the first fix to the first one 30 m from it points along the heading at their middle;
+    the gyro's turn from the start to there is taken out. Variance (s_a^2 + s_b^2) / L^2 +
+    P_wz (t_m - t0)^2."""
     config_path = tmp_path / "c.toml"
     config_path.write_text(COURSE_CONFIG)
     rate = math.radians(rate_degps)
-    run = replay([_course_log(tmp_path, rate)], load_config(config_path, ["sensors.encoder.enabled=false"]))
+    log = _course_log(tmp_path, rate)
+    if encoder == "standing":
+        log.write_text(log.read_text().replace(",encoder,10.0,", ",encoder,0.0,"))
+    overrides = ["sensors.encoder.enabled=false"] if encoder == "off" else ["filter.zupt.enabled=false"]
+    run = replay([log], load_config(config_path, overrides))
     states = run.summary["initialisation"]["states"]
     yaw = states["yaw"]
     assert yaw["method"] == "chord" and yaw["n_fixes"] == 2 and states["x"]["from"] == "gps"

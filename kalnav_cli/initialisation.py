@@ -315,8 +315,7 @@ def _fit_start(t, sensor, z, sigma, usable, sensors, x0, P0, a_max_mps2, fixes, 
     for q in (V, PITCH, WZ):
         moved = np.zeros(3)
         for i in range(fixes.size):
-            J_i = np.column_stack((-np.eye(2), -_rotation_derivative(psi0) @ d[i, :2]))
-            moved += J_i.T @ (weight[i, :2] * (R @ J_path[i, :2, q]))
+            moved += _fit_jacobian(d[i, :2], psi0).T @ (weight[i, :2] * (R @ J_path[i, :2, q]))
         A[states, q] = cov @ moved
     x0[X], x0[Y], x0[YAW] = r0[0], r0[1], float(np.angle(np.exp(1j * psi0)))
     blocks = [(states, cov)]
@@ -350,10 +349,12 @@ def _rotation(psi):
     return np.array([[c, -s], [s, c]])
 
 
-def _rotation_derivative(psi):
-    """``d R / d psi`` of :func:`_rotation`."""
+def _fit_jacobian(d_i, psi):
+    """``J_i = d r_i / d(r0, psi) = [-I, -R'(psi) d_i]`` (2, 3) of the residual
+    ``r_i = f_i - r0 - R(psi) d_i``; ``R' = d R / d psi``."""
     c, s = np.cos(psi), np.sin(psi)
-    return np.array([[-s, -c], [c, -s]])
+    dR = np.array([[-s, -c], [c, -s]])
+    return np.column_stack((-np.eye(2), -dR @ d_i))
 
 
 def _procrustes(f, d, weight, iterations=3):
@@ -377,11 +378,11 @@ def _procrustes(f, d, weight, iterations=3):
 
 def _normal_equations(f, d, weight, r0, psi):
     """``N = sum J_i^T W_i J_i`` and ``g = sum J_i^T W_i r_i`` of :func:`_procrustes` at
-    ``(r0, psi)``, ``J_i = d r_i / d(r0, psi) = [-I, -R'(psi) d_i]``."""
-    R, dR = _rotation(psi), _rotation_derivative(psi)
+    ``(r0, psi)`` (:func:`_fit_jacobian`)."""
+    R = _rotation(psi)
     N, g = np.zeros((3, 3)), np.zeros(3)
     for i in range(f.shape[0]):
-        J_i = np.column_stack((-np.eye(2), -dR @ d[i]))
+        J_i = _fit_jacobian(d[i], psi)
         r_i = f[i] - r0 - R @ d[i]
         N += J_i.T @ (weight[i][:, None] * J_i)
         g += J_i.T @ (weight[i] * r_i)

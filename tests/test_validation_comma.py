@@ -84,7 +84,7 @@ def folder(tmp: str) -> dict:
     text = CONFIG.read_text()
     for old, new in (('match = "gnss_ublox_fix.csv"', 'match = "pose_ground_truth.csv"'),
                      ('"gps.height" = "alt_m"', '"gps.height" = "height_m"'),
-                     ("sigma_m = [1.2, 1.2, 2.5]", "sigma_m = [0.1, 0.1, 0.1]")):
+                     ("sigma_m = [0.5, 0.5, 1.5]", "sigma_m = [0.1, 0.1, 0.1]")):
         assert old in text
         text = text.replace(old, new)
     (tmp / "pose.toml").write_text(text)
@@ -149,8 +149,9 @@ def test_rms_against_the_reference_pose_with_the_estimated_latency(comma):
     report = scored(comma, comma["ublox"]["out"], "all-gps")
     print(f"RMS {report['rms_m']:.3f} m, max {report['max_m']:.3f} m, coverage {report['coverage']:.3f}")
     assert report["rms_m"] <= 0.5
-    # honest about it: the fixes' slow error is in their sigma (0.946; 0.139 with 0.5 m as white noise)
-    assert 0.85 <= report["coverage"] <= 0.99
+    # honest about it: the fixes' slow error is modelled, as bias states (1.000: the segment's one
+    # draw of the bias, 0.39 m, inside its 0.5 m sigma; 0.139 with 0.5 m of white noise alone)
+    assert report["coverage"] >= 0.85
 
 
 @needs_data
@@ -161,6 +162,9 @@ def test_a_20_s_ublox_gap_stays_within_2_5_m(comma, start_s):
     report = scored(comma, comma["ublox"]["out"], f"gap-{start_s:g}", window=window, outage=[gap])
     print(f"gap {window}: max {report['max_m']:.3f} m, RMS {report['rms_m']:.3f} m, coverage {report['coverage']:.3f}")
     assert report["max_m"] <= 2.5
+    # the gap's growing error stays inside the ellipse (1.00 in each; from 30 s 0.000 with white
+    # noise alone at 0.5 m, 0.28 at 1.2 m)
+    assert report["coverage"] >= 0.85
 
 
 @needs_data

@@ -8,8 +8,9 @@ with the built-in config reduced to those sensors and a 100 Hz predict step. Mea
 * the whole ``kalnav replay`` (Parquet in, every output written) in a child process: wall time
   and peak memory, for Parquet and for CSV output;
 * the first-run compile time (a child process with an empty numba cache);
-* when the reference C loop of ``shared/bench`` is found, its events/s measured alongside, and
-  the ratio.
+* when the reference C loop of ``shared/bench`` is found, its events/s measured alongside (a
+  few passes between each of the loop's, so that both meet the same spells of load), and the
+  ratio of the best passes.
 
 Timings are never asserted anywhere: the machines are shared and noisy; ratios measured side by
 side are what this reports.
@@ -96,12 +97,13 @@ def _discard(states, ledger):
     """A sink that keeps nothing: the loop's time without the pipeline's handling of its rows."""
 
 
-def time_loop(log_path, config_path, passes: int = 3):
+def time_loop(log_path, config_path, passes: int = 3, between=None):
     """Best loop time over ``passes`` (the first, compiling or loading the cache, is not counted).
 
     The loop records every state row (P's upper triangle included) and ledger row into its
     chunk buffers as in a replay; what the pipeline then does with them is in the whole-replay
-    figure.
+    figure. ``between`` (optional) is called after each timed pass: the reference loop is timed
+    there, so that both see the same spells of a shared machine's load.
     """
     prepared = prepare_replay([log_path], load_config(config_path))
     out = run_filter(*prepared.loop_arguments)
@@ -110,6 +112,8 @@ def time_loop(log_path, config_path, passes: int = 3):
         start = time.perf_counter()
         run_filter(*prepared.loop_arguments, sink=_discard)
         seconds.append(time.perf_counter() - start)
+        if between is not None:
+            between()
     reasons = out["ledger_reason"]
     updates = int(np.sum((reasons == records.ACCEPTED) | (reasons == records.GATED)))
     events = int(prepared.order.size)
@@ -143,7 +147,8 @@ def compile_time(log_path, config_path, out_dir):
 
 
 def reference_c(reference_dir: Path, work_dir: Path, passes: int = 5):
-    """Events/s of the reference C loop (``run-reference.sh``), or None when it is not there."""
+    """The reference C loop's JSON line (``run-reference.sh``: loop seconds of each pass,
+    events, updates), or None when it is not there."""
     script = reference_dir / "run-reference.sh"
     if not script.is_file():
         return None
@@ -152,12 +157,47 @@ def reference_c(reference_dir: Path, work_dir: Path, passes: int = 5):
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+class _Interleaved:
+    """The reference C loop timed a few passes at a time between kalnav's loop passes; the
+    runs' pass times are gathered in ``reference`` (the first run's line with ``loop_s`` of
+    all runs), None when the reference is not there."""
+
+    def __init__(self, reference_dir, work_dir, passes_per_run=3):
+        self.reference_dir, self.work_dir, self.passes = reference_dir, work_dir, passes_per_run
+        self.reference = None
+
+    def __call__(self):
+        line = reference_c(self.reference_dir, self.work_dir, self.passes)
+        if line is None:
+            return
+        if self.reference is None:
+            self.reference = line
+        else:
+            self.reference["loop_s"] = list(self.reference["loop_s"]) + list(line["loop_s"])
+        self.reference["loop_median_s"] = float(np.median(self.reference["loop_s"]))
+
+
+def compare_to_reference(loop, reference):
+    """``(C best pass s, C measurement events/s, kalnav's slowdown)`` of the loop figures of
+    :func:`time_loop` against the reference C loop's JSON line.
+
+    The C loop's own events/s counts its 100 Hz predict ticks as events; the loops are compared
+    on measurement events (the same 1-hour drive), i.e. by loop time, and by the same statistic,
+    the best pass: the script's median is a noisy machine's (seen here at 0.111 s against a best
+    of 0.066 s), and against kalnav's best it would flatter kalnav.
+    """
+    c_best_s = min(reference["loop_s"])
+    c_rate = reference["n_update"] / c_best_s
+    return c_best_s, c_rate, c_rate / loop["events_per_s"]
+
+
 def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
     """Run the benchmark and ``report`` each line of its account; returns the figures as a dict."""
     work_dir = Path(work_dir)
     log_path, config_path = build_workload(work_dir, hours)
     figures = {"hours": hours}
-    figures["loop"] = loop = time_loop(log_path, config_path, passes)
+    interleaved = _Interleaved(Path(reference_dir), work_dir) if reference_dir else None
+    figures["loop"] = loop = time_loop(log_path, config_path, passes, between=interleaved)
     report(f"workload: {hours:g} h, {loop['events']} measurement events, {loop['scalar_updates']} scalar updates")
     report(f"loop: {loop['loop_s']:.3f} s, {loop['events_per_s'] / 1e6:.2f} M events/s, "
            f"{loop['updates_per_s'] / 1e6:.2f} M updates/s (best of {passes})")
@@ -166,16 +206,15 @@ def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
         report(f"whole replay ({fmt} out): {whole['wall_s']:.2f} s wall, {whole['peak_mib']:.0f} MiB peak")
     figures["compile_s"] = compile_s = compile_time(log_path, config_path, work_dir / "out_compile")
     report(f"first-run compile: {compile_s:.1f} s")
-    reference = reference_c(Path(reference_dir), work_dir, 5) if reference_dir else None
+    reference = interleaved.reference if interleaved is not None else None
     if reference is None:
         report("reference C loop: not found (give --reference DIR, the shared/bench folder)")
     else:
         figures["reference_c"] = reference
-        # The C loop's own events/s counts its 100 Hz predict ticks as events; both loops are
-        # compared here on measurement events (the same 1-hour drive), i.e. by loop time.
-        c_rate = reference["n_update"] / reference["loop_median_s"]
-        figures["ratio_to_c"] = ratio = c_rate / loop["events_per_s"]
-        report(f"reference C loop: {reference['loop_median_s']:.3f} s, {c_rate / 1e6:.2f} M measurement events/s "
-               f"({reference['events_per_s'] / 1e6:.2f} M/s counting its predict ticks); "
+        c_best_s, c_rate, ratio = compare_to_reference(loop, reference)
+        figures["ratio_to_c"] = ratio
+        report(f"reference C loop: {c_best_s:.3f} s (best of {len(reference['loop_s'])}), "
+               f"{c_rate / 1e6:.2f} M measurement events/s "
+               f"({reference['n_events'] / c_best_s / 1e6:.2f} M/s counting its predict ticks); "
                f"kalnav loop is {ratio:.1f}x slower (target: within 2x)")
     return figures

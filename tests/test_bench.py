@@ -25,3 +25,32 @@ def test_workload_rates(tmp_path):
     assert abs(counts["encoder"] - 18000) <= 1 and abs(counts["ahrs"] - 9000) <= 1
     assert abs(counts["steering"] - 3600) <= 1 and abs(counts["gps"] - 180) <= 1
     assert np.all(np.diff(log["t"].to_numpy()) >= 0)
+
+
+def test_the_ratio_to_the_c_loop_compares_best_passes_on_measurement_events():
+    from kalnav_cli.bench import compare_to_reference
+
+    loop = {"events_per_s": 615_600 / 0.2}  # kalnav's best pass: 0.2 s
+    reference = {"loop_s": [0.111, 0.066, 0.08], "loop_median_s": 0.08, "n_update": 615_600}
+    c_best_s, c_rate, ratio = compare_to_reference(loop, reference)
+    assert c_best_s == 0.066
+    assert c_rate == 615_600 / 0.066
+    assert abs(ratio - 0.2 / 0.066) < 1e-12  # not 0.2 / 0.08, the median's flattering 2.5x
+
+
+def test_the_c_loop_is_timed_between_the_loop_passes_and_its_passes_gathered(tmp_path):
+    from kalnav_cli.bench import _Interleaved
+
+    script = tmp_path / "run-reference.sh"
+    # a stand-in reference: each run reports the passes it was asked for, slower each run
+    script.write_text('n=$(cat "$BENCH_WORK/n" 2>/dev/null || echo 0); n=$((n+1)); mkdir -p "$BENCH_WORK"; '
+                      'echo $n > "$BENCH_WORK/n"\n'
+                      'echo "{\\"loop_s\\": [0.0$n, 0.0$((n+1))], \\"n_update\\": 10, \\"n_events\\": 20}"\n')
+    between = _Interleaved(tmp_path, tmp_path / "work", passes_per_run=2)
+    for _ in range(3):
+        between()
+    assert between.reference["loop_s"] == [0.01, 0.02, 0.02, 0.03, 0.03, 0.04]
+    assert between.reference["loop_median_s"] == 0.025
+    absent = _Interleaved(tmp_path / "absent", tmp_path / "work2")
+    absent()
+    assert absent.reference is None

@@ -304,10 +304,36 @@ def _apply_components(x, P, ph_rows, innovations, S_seq, m, n):
     # same both ways round, so P stays exactly symmetric, and the rows are contiguous
     for j in range(m):
         inv_S = 1.0 / S_seq[j]
-        for i in range(n):
-            ph_i = ph_rows[j, i]
-            for c in range(n):
-                P[i, c] -= (ph_i * ph_rows[j, c]) * inv_S
+        if n == N_STATES:
+            _subtract_outer_8(P, ph_rows[j], inv_S)
+        else:
+            for i in range(n):
+                ph_i = ph_rows[j, i]
+                for c in range(n):
+                    P[i, c] -= (ph_i * ph_rows[j, c]) * inv_S
+
+
+@jit
+def _subtract_outer_8(P, ph, inv_S):
+    """``P[i, c] -= (ph_i ph_c) inv_S`` over the 8 x 8 states (:func:`_apply_components`).
+
+    A row's eight entries are written out as statements so that they are vectorised along the
+    row (LLVM's SLP vectorizer, :mod:`~kalnav_cli.core.jit`): as a loop over the columns, fully
+    unrolled, it left the row loop innermost, and the loop vectorizer ran that across four rows
+    at a time with gathers and shuffles (measured on an update kernel: 107-146 ns a reading
+    against 77 ns written out).
+    """
+    p0, p1, p2, p3, p4, p5, p6, p7 = ph[0], ph[1], ph[2], ph[3], ph[4], ph[5], ph[6], ph[7]
+    for i in range(N_STATES):
+        ph_i = ph[i]
+        P[i, 0] -= (ph_i * p0) * inv_S
+        P[i, 1] -= (ph_i * p1) * inv_S
+        P[i, 2] -= (ph_i * p2) * inv_S
+        P[i, 3] -= (ph_i * p3) * inv_S
+        P[i, 4] -= (ph_i * p4) * inv_S
+        P[i, 5] -= (ph_i * p5) * inv_S
+        P[i, 6] -= (ph_i * p6) * inv_S
+        P[i, 7] -= (ph_i * p7) * inv_S
 
 
 @jit

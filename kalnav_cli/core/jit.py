@@ -51,6 +51,13 @@ def _cache_dir() -> str:
 CACHE_DIR = _cache_dir()
 numba.config.CACHE_DIR = CACHE_DIR
 
+# LLVM's SLP vectorizer (straight-line code packed into vector instructions; on at -O2 in
+# clang, off by default in numba): the covariance update's rows are written out for it
+# (:func:`~kalnav_cli.core.ekf._subtract_outer_8`). It changes no result (no reassociation).
+# numba reads the setting when it optimises a function, so it applies to what is compiled after
+# this import, in this process.
+numba.config.SLP_VECTORIZE = 1
+
 
 def _noalias_option() -> dict:
     """The decorator option that compiles a function's array arguments as ``noalias``, or none.

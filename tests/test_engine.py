@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from kalnav_cli.core.ekf import predict, predict_work, sequential_update
+from kalnav_cli.core.ekf import apply_components, predict, predict_work, sequential_update
 from kalnav_cli.core.state import N_STATES, V, WZ
 from kalnav_cli.models.dispatch import MAX_PARAMS, sensor_parameters
 from kalnav_cli.models.registry import SENSOR_TYPES
@@ -292,3 +292,20 @@ def test_event_records_survive_a_full_record_buffer(monkeypatch):
     np.testing.assert_array_equal(small["state_x"], large["state_x"])
     np.testing.assert_array_equal(small["ledger_reason"], large["ledger_reason"])
     assert list(large["filter_events"]["kind"][:3]) == [records.ZUPT_START, records.ZUPT_END, records.ZUPT_START]
+
+
+def test_the_8_state_update_subtracts_the_outer_product_bit_for_bit_and_stays_symmetric():
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(N_STATES, N_STATES))
+    P = A @ A.T + np.eye(N_STATES)
+    P = (P + P.T) / 2.0
+    ph_rows = rng.normal(size=(3, N_STATES))
+    S_seq = np.array([2.0, 3.0, 5.0])
+    innovations = np.array([0.1, -0.2, 0.3])
+    x = np.zeros(N_STATES)
+    expected = P.copy()
+    for j in range(3):
+        expected -= np.outer(ph_rows[j], ph_rows[j]) * (1.0 / S_seq[j])  # (ph_i ph_c) / S, entry by entry
+    apply_components(x, P, ph_rows, innovations, S_seq, 3)
+    assert np.array_equal(P, expected)
+    assert np.array_equal(P, P.T)

@@ -31,8 +31,7 @@ class Coded:
         return len(self.codes)
 
     def __eq__(self, text):
-        matching = [i for i, label in enumerate(self.labels) if label == text]
-        return np.isin(self.codes, matching)
+        return self._rows_with([i for i, label in enumerate(self.labels) if label == text])
 
     def __ne__(self, text):
         return ~(self == text)
@@ -57,8 +56,16 @@ class Coded:
     def isin(self, texts) -> np.ndarray:
         """Boolean array: the rows whose text is one of ``texts``."""
         wanted = set(texts)
-        matching = [i for i, label in enumerate(self.labels) if label in wanted]
-        return np.isin(self.codes, matching)
+        return self._rows_with([i for i, label in enumerate(self.labels) if label in wanted])
+
+    def _rows_with(self, matching) -> np.ndarray:
+        """Boolean array: the rows whose code is one of ``matching`` (a few codes). One
+        comparison per code: on a million int16 codes ``numpy.isin`` took 5-12 ms a call, the
+        comparisons 0.1-0.2 ms (the summary and health verdict make about a hundred calls)."""
+        rows = np.zeros(self.codes.shape, dtype=bool)
+        for code in matching:
+            rows |= self.codes == code
+        return rows
 
 
 def concatenate(columns) -> "Coded":

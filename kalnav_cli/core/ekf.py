@@ -317,23 +317,38 @@ def _apply_components(x, P, ph_rows, innovations, S_seq, m, n):
 def _subtract_outer_8(P, ph, inv_S):
     """``P[i, c] -= (ph_i ph_c) inv_S`` over the 8 x 8 states (:func:`_apply_components`).
 
-    A row's eight entries are written out as statements so that they are vectorised along the
-    row (LLVM's SLP vectorizer, :mod:`~kalnav_cli.core.jit`): as a loop over the columns, fully
-    unrolled, it left the row loop innermost, and the loop vectorizer ran that across four rows
-    at a time with gathers and shuffles (measured on an update kernel: 107-146 ns a reading
-    against 77 ns written out).
+    Every entry is written out as a statement (a row per call of :func:`_subtract_row_8`, the
+    calls inlined), so that LLVM's SLP vectorizer (:mod:`~kalnav_cli.core.jit`) packs each
+    row's eight entries into vector operations. As loops, the row loop was left to LLVM's loop
+    vectorizer, which ran it across four rows at a time with gathers and shuffles: measured on
+    an update kernel with the columns written out, 107-146 ns a reading against 77 ns; in the
+    whole replay loop the row loop was still vectorised that way (perf: 13 % of its samples).
     """
-    p0, p1, p2, p3, p4, p5, p6, p7 = ph[0], ph[1], ph[2], ph[3], ph[4], ph[5], ph[6], ph[7]
-    for i in range(N_STATES):
-        ph_i = ph[i]
-        P[i, 0] -= (ph_i * p0) * inv_S
-        P[i, 1] -= (ph_i * p1) * inv_S
-        P[i, 2] -= (ph_i * p2) * inv_S
-        P[i, 3] -= (ph_i * p3) * inv_S
-        P[i, 4] -= (ph_i * p4) * inv_S
-        P[i, 5] -= (ph_i * p5) * inv_S
-        P[i, 6] -= (ph_i * p6) * inv_S
-        P[i, 7] -= (ph_i * p7) * inv_S
+    ph_row = (ph[0], ph[1], ph[2], ph[3], ph[4], ph[5], ph[6], ph[7])
+    _subtract_row_8(P, 0, ph_row, inv_S)
+    _subtract_row_8(P, 1, ph_row, inv_S)
+    _subtract_row_8(P, 2, ph_row, inv_S)
+    _subtract_row_8(P, 3, ph_row, inv_S)
+    _subtract_row_8(P, 4, ph_row, inv_S)
+    _subtract_row_8(P, 5, ph_row, inv_S)
+    _subtract_row_8(P, 6, ph_row, inv_S)
+    _subtract_row_8(P, 7, ph_row, inv_S)
+
+
+@jit
+def _subtract_row_8(P, i, ph_row, inv_S):
+    """Row ``i`` of :func:`_subtract_outer_8`: ``P[i, c] -= (ph_i ph_c) inv_S``, ``ph_row``
+    the 8 entries of ``ph`` as a tuple."""
+    p0, p1, p2, p3, p4, p5, p6, p7 = ph_row
+    ph_i = ph_row[i]
+    P[i, 0] -= (ph_i * p0) * inv_S
+    P[i, 1] -= (ph_i * p1) * inv_S
+    P[i, 2] -= (ph_i * p2) * inv_S
+    P[i, 3] -= (ph_i * p3) * inv_S
+    P[i, 4] -= (ph_i * p4) * inv_S
+    P[i, 5] -= (ph_i * p5) * inv_S
+    P[i, 6] -= (ph_i * p6) * inv_S
+    P[i, 7] -= (ph_i * p7) * inv_S
 
 
 @jit

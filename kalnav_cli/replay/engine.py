@@ -180,13 +180,13 @@ def _updated(x, bx, by, bz, t, tau_s, pitch_limit_rad, carry, clock):
 
 
 @jit
-def _unused_row(row, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted):
+def _unused_row(row, led_pred, led_innov, led_var, led_nis, led_dof, led_gate, led_accepted):
     """The ledger columns of row ``row`` of a component that is not used (its event, component
     and reason written by the caller): no prediction, innovation, sigma, NIS or gate, no
     degrees of freedom, not accepted (the values of :data:`LEDGER_COLUMNS`)."""
     led_pred[row] = np.nan
     led_innov[row] = np.nan
-    led_sigma[row] = np.nan
+    led_var[row] = np.nan
     led_nis[row] = np.nan
     led_dof[row] = 0
     led_gate[row] = np.nan
@@ -252,7 +252,7 @@ def replay_events(
     predict_step_s, output_step_s, q_body,
     x, P, clock, carry,
     state_t, state_rows, state_P,
-    led_event, led_comp, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted, led_reason,
+    led_event, led_comp, led_pred, led_innov, led_var, led_nis, led_dof, led_gate, led_accepted, led_reason,
     sensor_measured, sensor_zupt_speed, sensor_zupt_withheld, options, reset_variance,
     zupt, guard, rec_i, rec_f, transition, ref_t, ref_x, sensor_aug, blocks, scratch,
 ):
@@ -274,7 +274,8 @@ def replay_events(
     early to have the records emptied, the event to resume from (else ``end``); ``zupt`` the zup mode
     (:mod:`~kalnav_cli.replay.zupt`); ``guard`` the failure check's counts
     (:mod:`~kalnav_cli.replay.supervision`). The chunk's output and ledger buffers are filled
-    in place; see :func:`run_filter` for their meaning. ``scratch`` is :func:`loop_scratch`:
+    in place; see :func:`run_filter` for their meaning (``led_var`` gets each component's
+    innovation variance, whose root :func:`_hand_over` takes). ``scratch`` is :func:`loop_scratch`:
     the loop is compiled without reference counting (:func:`~kalnav_cli.core.jit.jit_loop`),
     so it allocates nothing and copies arrays element by element.
     """
@@ -358,7 +359,7 @@ def replay_events(
                 led_event[row] = e
                 led_comp[row] = c
                 led_reason[row] = records.MISSING
-                _unused_row(row, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted)
+                _unused_row(row, led_pred, led_innov, led_var, led_nis, led_dof, led_gate, led_accepted)
                 row += 1
             continue
 
@@ -403,14 +404,14 @@ def replay_events(
                 s_c = project(P, H_c, ph_rows[n_valid]) + r_var[n_valid]
                 led_pred[row] = h
                 led_innov[row] = nu
-                led_sigma[row] = math.sqrt(max(s_c, 0.0))
+                led_var[row] = s_c  # its square root is taken at the hand-over (_hand_over)
                 comps[n_valid] = c
                 nu_prior[n_valid] = nu
                 nu_seq[n_valid] = nu
                 s_prior[n_valid] = s_c
                 n_valid += 1
             else:
-                _unused_row(row, led_pred, led_innov, led_sigma, led_nis, led_dof, led_gate, led_accepted)
+                _unused_row(row, led_pred, led_innov, led_var, led_nis, led_dof, led_gate, led_accepted)
             row += 1
         if n_valid == 0:
             continue
@@ -749,9 +750,16 @@ def _state_buffers(size, n_states):
 
 def _hand_over(sink, states, ledger, carry, control):
     """Give the sink the rows the chunk filled (the buffers hold the chunk's rows from the
-    start): ``t``, ``x``, ``P``, ``zupt`` and, when it is on, the controller track ``ctrl``."""
+    start): ``t``, ``x``, ``P``, ``zupt`` and, when it is on, the controller track ``ctrl``.
+
+    The loop writes each component's innovation variance ``S`` into the ``ledger_innovation_sigma``
+    buffer; its square root ``sqrt(max(S, 0))`` (NaN stays NaN) is taken here, for the chunk at
+    once, in place: taken in the loop, on every component, it cost 1-2 % of the loop's time.
+    """
     k = int(carry[_K_OUT] - carry[_K_BASE])
     m = int(carry[_ROW] - carry[_ROW_BASE])
+    sigma = ledger["ledger_innovation_sigma"][:m]
+    np.sqrt(np.maximum(sigma, 0.0, out=sigma), out=sigma)
     rows = states["rows"][:k]
     n = rows.shape[1] - ROW_EXTRA
     chunk = {"t": states["t"][:k], "x": rows[:, :n], "P": states["P"][:k], "zupt": rows[:, n + ROW_ZUPT] == 1.0}

@@ -9,8 +9,10 @@ with the built-in config reduced to those sensors and a 100 Hz predict step. Mea
   and peak memory, for Parquet and for CSV output;
 * the first-run compile time (a child process with an empty numba cache);
 * when the reference C loop of ``shared/bench`` is found, its events/s measured alongside (a
-  few passes between each of the loop's, so that both meet the same spells of load), and the
-  ratio of the best passes.
+  few passes before the loop's first pass and after each, so that both meet the same spells of
+  load), and the ratio: of the best passes, and pass by pass (each of the loop's passes against
+  the C passes just before and after it; their median holds when the load changes between
+  spells, which the best of each may catch in different ones).
 
 Timings are never asserted anywhere: the machines are shared and noisy; ratios measured side by
 side are what this reports.
@@ -102,11 +104,14 @@ def time_loop(log_path, config_path, passes: int = 3, between=None):
 
     The loop records every state row (P's upper triangle included) and ledger row into its
     chunk buffers as in a replay; what the pipeline then does with them is in the whole-replay
-    figure. ``between`` (optional) is called after each timed pass: the reference loop is timed
-    there, so that both see the same spells of a shared machine's load.
+    figure. ``between`` (optional) is called before the first timed pass and after each: the
+    reference loop is timed there, so that both see the same spells of a shared machine's load.
+    The figures include every pass's time (``pass_s``).
     """
     prepared = prepare_replay([log_path], load_config(config_path))
     out = run_filter(*prepared.loop_arguments)
+    if between is not None:
+        between()
     seconds = []
     for _ in range(passes):
         start = time.perf_counter()
@@ -119,7 +124,7 @@ def time_loop(log_path, config_path, passes: int = 3, between=None):
     events = int(prepared.order.size)
     best = min(seconds)
     return {"events": events, "scalar_updates": updates, "loop_s": best,
-            "events_per_s": events / best, "updates_per_s": updates / best}
+            "events_per_s": events / best, "updates_per_s": updates / best, "pass_s": seconds}
 
 
 def whole_replay(log_path, config_path, out_dir, fmt: str):
@@ -158,18 +163,20 @@ def reference_c(reference_dir: Path, work_dir: Path, passes: int = 5):
 
 
 class _Interleaved:
-    """The reference C loop timed a few passes at a time between kalnav's loop passes; the
+    """The reference C loop timed a few passes at a time around kalnav's loop passes; the
     runs' pass times are gathered in ``reference`` (the first run's line with ``loop_s`` of
-    all runs), None when the reference is not there."""
+    all runs), None when the reference is not there, and kept run by run in ``runs``."""
 
     def __init__(self, reference_dir, work_dir, passes_per_run=3):
         self.reference_dir, self.work_dir, self.passes = reference_dir, work_dir, passes_per_run
         self.reference = None
+        self.runs = []
 
     def __call__(self):
         line = reference_c(self.reference_dir, self.work_dir, self.passes)
         if line is None:
             return
+        self.runs.append(list(line["loop_s"]))
         if self.reference is None:
             self.reference = line
         else:
@@ -189,6 +196,15 @@ def compare_to_reference(loop, reference):
     c_best_s = min(reference["loop_s"])
     c_rate = reference["n_update"] / c_best_s
     return c_best_s, c_rate, c_rate / loop["events_per_s"]
+
+
+def paired_ratios(pass_s, runs):
+    """kalnav's slowdown pass by pass: each loop pass ``pass_s[k]`` over the best of the C
+    passes run just before and just after it (``runs[k]`` and ``runs[k + 1]``, as
+    :func:`time_loop` calls :class:`_Interleaved`); empty without the reference's runs."""
+    if len(runs) != len(pass_s) + 1:
+        return []
+    return [seconds / min(runs[k] + runs[k + 1]) for k, seconds in enumerate(pass_s)]
 
 
 def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
@@ -213,8 +229,13 @@ def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
         figures["reference_c"] = reference
         c_best_s, c_rate, ratio = compare_to_reference(loop, reference)
         figures["ratio_to_c"] = ratio
+        paired = paired_ratios(loop["pass_s"], interleaved.runs)
+        figures["ratio_to_c_by_pass"] = paired
         report(f"reference C loop: {c_best_s:.3f} s (best of {len(reference['loop_s'])}), "
                f"{c_rate / 1e6:.2f} M measurement events/s "
                f"({reference['n_events'] / c_best_s / 1e6:.2f} M/s counting its predict ticks); "
-               f"kalnav loop is {ratio:.1f}x slower (target: within 2x)")
+               f"kalnav loop is {ratio:.1f}x slower, best against best (target: within 2x)")
+        if paired:
+            report(f"pass by pass, against the C passes just before and after each: {np.median(paired):.1f}x "
+                   f"slower (median; {min(paired):.1f}-{max(paired):.1f}x)")
     return figures

@@ -51,6 +51,29 @@ def test_the_c_loop_is_timed_between_the_loop_passes_and_its_passes_gathered(tmp
         between()
     assert between.reference["loop_s"] == [0.01, 0.02, 0.02, 0.03, 0.03, 0.04]
     assert between.reference["loop_median_s"] == 0.025
+    assert between.runs == [[0.01, 0.02], [0.02, 0.03], [0.03, 0.04]]  # run by run, for the pairing
     absent = _Interleaved(tmp_path / "absent", tmp_path / "work2")
     absent()
     assert absent.reference is None
+
+
+def test_the_pass_by_pass_ratio_takes_the_c_passes_just_before_and_after_each_pass():
+    from kalnav_cli.bench import paired_ratios
+
+    # C runs before pass 0, between the passes and after the last; the load doubles from pass 1 on
+    runs = [[0.07, 0.066], [0.14, 0.13], [0.132, 0.15], [0.14, 0.135]]
+    passes = [0.17, 0.33, 0.32]
+    ratios = paired_ratios(passes, runs)
+    assert ratios == [0.17 / 0.066, 0.33 / 0.13, 0.32 / 0.132]
+    # best against best would pair pass 0's 0.17 with the quiet 0.066 whatever the others met
+    assert paired_ratios(passes, runs[:-1]) == []  # runs missing: no pairing
+
+
+def test_the_loop_passes_are_bracketed_by_the_reference_runs(tmp_path):
+    from kalnav_cli.bench import time_loop
+
+    log_path, config_path = build_workload(tmp_path, hours=0.01)
+    calls = []
+    loop = time_loop(log_path, config_path, passes=2, between=lambda: calls.append(len(calls)))
+    assert len(calls) == 3  # before the first timed pass and after each
+    assert len(loop["pass_s"]) == 2 and loop["loop_s"] == min(loop["pass_s"])

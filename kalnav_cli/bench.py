@@ -198,13 +198,15 @@ def compare_to_reference(loop, reference):
     return c_best_s, c_rate, c_rate / loop["events_per_s"]
 
 
-def paired_ratios(pass_s, runs):
-    """kalnav's slowdown pass by pass: each loop pass ``pass_s[k]`` over the best of the C
-    passes run just before and just after it (``runs[k]`` and ``runs[k + 1]``, as
-    :func:`time_loop` calls :class:`_Interleaved`); empty without the reference's runs."""
+def paired_ratios(pass_s, events, runs, c_events):
+    """kalnav's slowdown pass by pass, in time per measurement event: each loop pass
+    ``pass_s[k]`` (over ``events``) against the best of the C passes run just before and just
+    after it (``runs[k]`` and ``runs[k + 1]``, as :func:`time_loop` calls :class:`_Interleaved`;
+    over ``c_events``: the C loop's workload is one hour whatever ``--hours``); empty without the
+    reference's runs."""
     if len(runs) != len(pass_s) + 1:
         return []
-    return [seconds / min(runs[k] + runs[k + 1]) for k, seconds in enumerate(pass_s)]
+    return [(seconds / events) / (min(runs[k] + runs[k + 1]) / c_events) for k, seconds in enumerate(pass_s)]
 
 
 def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
@@ -229,7 +231,7 @@ def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
         figures["reference_c"] = reference
         c_best_s, c_rate, ratio = compare_to_reference(loop, reference)
         figures["ratio_to_c"] = ratio
-        paired = paired_ratios(loop["pass_s"], interleaved.runs)
+        paired = paired_ratios(loop["pass_s"], loop["events"], interleaved.runs, reference["n_update"])
         figures["ratio_to_c_by_pass"] = paired
         report(f"reference C loop: {c_best_s:.3f} s (best of {len(reference['loop_s'])}), "
                f"{c_rate / 1e6:.2f} M measurement events/s "

@@ -63,10 +63,11 @@ def test_the_pass_by_pass_ratio_takes_the_c_passes_just_before_and_after_each_pa
     # C runs before pass 0, between the passes and after the last; the load doubles from pass 1 on
     runs = [[0.07, 0.066], [0.14, 0.13], [0.132, 0.15], [0.14, 0.135]]
     passes = [0.17, 0.33, 0.32]
-    ratios = paired_ratios(passes, runs)
-    assert ratios == [0.17 / 0.066, 0.33 / 0.13, 0.32 / 0.132]
-    # best against best would pair pass 0's 0.17 with the quiet 0.066 whatever the others met
-    assert paired_ratios(passes, runs[:-1]) == []  # runs missing: no pairing
+    ratios = paired_ratios(passes, 1000, runs, 1000)
+    np.testing.assert_allclose(ratios, [0.17 / 0.066, 0.33 / 0.13, 0.32 / 0.132], rtol=1e-15)
+    # compared per measurement event: a 10-hour loop against the C loop's one hour
+    np.testing.assert_allclose(paired_ratios([10 * t for t in passes], 10_000, runs, 1000), ratios, rtol=1e-15)
+    assert paired_ratios(passes, 1000, runs[:-1], 1000) == []  # runs missing: no pairing
 
 
 def test_the_loop_passes_are_bracketed_by_the_reference_runs(tmp_path):

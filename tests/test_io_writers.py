@@ -63,6 +63,41 @@ def test_chunked_parquet_tables_have_the_same_encodings(tmp_path):
 
 
 @pytest.mark.parametrize("fmt", ["parquet", "csv"])
+def test_chunks_of_tables_written_side_by_side_keep_each_tables_order(tmp_path, fmt, monkeypatch):
+    """Each table's chunks are written by its own thread, in the order given: with one table's
+    writer held back, every file still equals its chunks joined and written at once."""
+    import threading
+    import time
+
+    from kalnav_cli.io import writers
+
+    original = writers.TableWriter.append
+    seen = []
+
+    def slow_states(self, chunk):
+        if self.path.stem == "states":
+            time.sleep(0.01)
+        seen.append(threading.current_thread().name)
+        original(self, chunk)
+
+    monkeypatch.setattr(writers.TableWriter, "append", slow_states)
+    chunks = {name: [{"t": np.arange(k, k + 5, dtype=float) + offset, "k": np.full(5, k, dtype=np.int64)}
+                     for k in range(8)] for offset, name in enumerate(("states", "covariance", "residuals"))}
+    with RunWriter(tmp_path / "run", fmt) as run:
+        for k in range(8):
+            for name in chunks:
+                run.append(name, chunks[name][k])
+        out = run.finish({})
+    for name, parts in chunks.items():
+        whole = tmp_path / f"whole_{name}.{fmt}"
+        write_table(whole, {key: np.concatenate([part[key] for part in parts]) for key in ("t", "k")}, fmt)
+        assert np.array_equal(read_table(out / f"{name}.{fmt}")["k"], np.repeat(np.arange(8), 5))
+        if fmt == "csv":  # a Parquet file's row groups differ from one written at once; its rows do not
+            assert (out / f"{name}.{fmt}").read_bytes() == whole.read_bytes()
+    assert {name.rsplit("_", 1)[0] for name in seen} == {f"kalnav-writer-{name}" for name in chunks}
+
+
+@pytest.mark.parametrize("fmt", ["parquet", "csv"])
 def test_reruns_are_byte_identical(tmp_path, fmt):
     documents = {"summary.json": {"b": 1, "a": [np.float64(0.5), np.nan]}, "c.toml": "[filter]\n"}
     first = write_run(tmp_path / "one", {"states": columns()}, documents, fmt=fmt)

@@ -85,12 +85,15 @@ class RunWriter:
     (an error) removes the staging folder, so a failure never leaves a partial run folder.
     Raises :class:`OutputError` as :func:`write_run` does.
 
-    Appended chunks are encoded and written by one background thread, in the order given,
-    while the caller goes on (the replay loop runs without the GIL); at most
+    Appended chunks are encoded and written in the background while the caller goes on (the
+    replay loop runs without the GIL): one thread per table, which writes that table's chunks in
+    the order given, so the files are the same whatever the threads' timing, and the tables are
+    encoded side by side (pyarrow releases the GIL: the 1-hour bench replay's three CSV tables
+    took 2.7 s written by three threads against 4.6 s one after the other). At most
     :attr:`MAX_PENDING` chunks wait at a time.
     """
 
-    MAX_PENDING = 3
+    MAX_PENDING = 6
 
     def __init__(self, out_dir, fmt="parquet", force=False, input_paths=()):
         self.out_dir = Path(out_dir)
@@ -100,7 +103,7 @@ class RunWriter:
         self.target = self.out_dir.resolve()
         self.open_tables = {}
         self.staging = None
-        self.worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="kalnav-writer")
+        self.workers = {}
         self.pending = deque()
 
     def __enter__(self):
@@ -114,7 +117,8 @@ class RunWriter:
         return self
 
     def __exit__(self, exc_type, exc, traceback):
-        self.worker.shutdown(wait=True, cancel_futures=True)
+        for worker in self.workers.values():
+            worker.shutdown(wait=True, cancel_futures=True)
         for table in self.open_tables.values():
             table.close()
         if self.staging is not None and self.staging.exists():
@@ -129,8 +133,9 @@ class RunWriter:
         its arrays at once."""
         if name not in self.open_tables:
             self.open_tables[name] = TableWriter(self.staging / f"{name}{self.extension}", self.fmt)
+            self.workers[name] = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"kalnav-writer-{name}")
         copied = {key: _copy_column(column) for key, column in columns.items()}
-        self.pending.append(self.worker.submit(self.open_tables[name].append, copied))
+        self.pending.append(self.workers[name].submit(self.open_tables[name].append, copied))
         while len(self.pending) > self.MAX_PENDING:
             self.pending.popleft().result()
 

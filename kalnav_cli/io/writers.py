@@ -93,7 +93,7 @@ class RunWriter:
     :attr:`MAX_PENDING` chunks wait at a time.
     """
 
-    MAX_PENDING = 6
+    MAX_PENDING = 3
 
     def __init__(self, out_dir, fmt="parquet", force=False, input_paths=()):
         self.out_dir = Path(out_dir)

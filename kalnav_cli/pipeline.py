@@ -170,8 +170,8 @@ def measurements(values, sigmas, sensors: SensorTable, sensor_of_row):
     sensor_of_row : numpy.ndarray of int, shape (n,)
     """
     for i, type_name in enumerate(sensors.types):
-        rows = sensor_of_row == i
-        if not rows.any():
+        rows = np.flatnonzero(sensor_of_row == i)  # indices: each selection below without a scan of every row
+        if rows.size == 0:
             continue
         module = MODEL_MODULES[type_name]
         values[rows] = filter_readings(type_name, sensors.names[i], values[rows], sensors.params[i])

@@ -60,6 +60,8 @@ def deviation(psi_rad, coefficients):
     """``dev(psi)`` (rad) and ``d dev / d psi``; ``coefficients`` (a1, b1, a2, b2) in rad."""
     value, rate = np.zeros_like(psi_rad), np.zeros_like(psi_rad)
     for k, (a, b) in enumerate(zip(coefficients[::2], coefficients[1::2]), start=1):
+        if a == 0.0 and b == 0.0:
+            continue  # adds zeros (a configured deviation is often none or one harmonic)
         # dev += a_k cos(k psi) + b_k sin(k psi);  dev' += k (b_k cos(k psi) - a_k sin(k psi))
         value += a * np.cos(k * psi_rad) + b * np.sin(k * psi_rad)
         rate += k * (b * np.cos(k * psi_rad) - a * np.sin(k * psi_rad))

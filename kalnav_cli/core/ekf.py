@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
-from kalnav_cli.core.jit import jit
+from kalnav_cli.core.jit import jit, jit_cold
 from kalnav_cli.core.kinematics import (
     TRANSITION_JACOBIAN, TRANSITION_SEED, drop_coupling_partials, fill_system_jacobian, propagate_exact,
 )
@@ -148,9 +148,16 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
         _phi_p_phi_t(F, P, dt, N_STATES)
         add_process_noise(P, R, Om, q_body, dt)
     else:
-        _phi_p_phi_t(F, P, dt, P.shape[0])
-        add_process_noise(P, R, Om, q_body, dt)
+        _propagate_augmented(F, P, dt, R, Om, q_body)
     return trig
+
+
+@jit_cold
+def _propagate_augmented(F, P, dt, R, Om, q_body):
+    """:func:`propagate_covariance`'s pass for a P with calibration states (any size): called,
+    not inlined, so that the 8-state filter's loop does not carry this copy of the code."""
+    _phi_p_phi_t(F, P, dt, P.shape[0])
+    add_process_noise(P, R, Om, q_body, dt)
 
 
 @jit
@@ -176,6 +183,12 @@ def project(P, H, ph):
     """
     if P.shape[0] == N_STATES and P.shape[1] == N_STATES:
         return _project(P, H, ph, N_STATES)  # constant shapes: loops unrolled (module docstring)
+    return _project_augmented(P, H, ph)
+
+
+@jit_cold
+def _project_augmented(P, H, ph):
+    """:func:`project` of any size, called, not inlined (:func:`_propagate_augmented`)."""
     return _project(P, H, ph, P.shape[0])
 
 
@@ -233,6 +246,12 @@ def decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m):
     """
     if H_rows.shape[1] == N_STATES and ph_rows.shape[1] == N_STATES:
         return _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, N_STATES)  # constant shapes
+    return _decorrelate_augmented(H_rows, ph_rows, innovations, r_vars, S_seq, m)
+
+
+@jit_cold
+def _decorrelate_augmented(H_rows, ph_rows, innovations, r_vars, S_seq, m):
+    """:func:`decorrelate` of any size, called, not inlined (:func:`_propagate_augmented`)."""
     return _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, H_rows.shape[1])
 
 
@@ -286,7 +305,13 @@ def apply_components(x, P, ph_rows, innovations, S_seq, m):
     if x.shape[0] == N_STATES and P.shape[1] == N_STATES and ph_rows.shape[1] == N_STATES:
         _apply_components(x, P, ph_rows, innovations, S_seq, m, N_STATES)  # constant shapes
     else:
-        _apply_components(x, P, ph_rows, innovations, S_seq, m, x.shape[0])
+        _apply_augmented(x, P, ph_rows, innovations, S_seq, m)
+
+
+@jit_cold
+def _apply_augmented(x, P, ph_rows, innovations, S_seq, m):
+    """:func:`apply_components` of any size, called, not inlined (:func:`_propagate_augmented`)."""
+    _apply_components(x, P, ph_rows, innovations, S_seq, m, x.shape[0])
 
 
 @jit

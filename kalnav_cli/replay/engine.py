@@ -123,8 +123,15 @@ def predict_to(x, P, t, target, predict_step_s, q_body, work, hold, transition, 
     for _ in range(n_steps):
         predict_with(x, P, dt, q_body, work, transition)
     if n_steps > 0 and blocks.shape[0] > 0:
-        propagate_blocks(P, n_steps * dt, blocks)
+        _propagate_blocks(P, n_steps * dt, blocks)
     return max(t, target)
+
+
+@jit_cold
+def _propagate_blocks(P, dt, blocks):
+    """:func:`~kalnav_cli.core.correlation.propagate_blocks`, called, not inlined: only a filter
+    with calibration states runs it, and inlined it made the loop larger at each call site."""
+    propagate_blocks(P, dt, blocks)
 
 
 @jit_cold

@@ -135,6 +135,15 @@ def _propagate_blocks(P, dt, blocks):
 
 
 @jit_cold
+def _predict_to_output(x, P, t, target, predict_step_s, q_body, work, hold, transition, blocks):
+    """:func:`predict_to` for the outputs (:func:`record_outputs_until`), called, not inlined:
+    a second inlined copy of the prediction made the first-run compile 27 % longer (121 s
+    against 95 s), and an output time between readings is predicted to once per output row at
+    most (an output time on a reading's, already reached, makes no call)."""
+    return predict_to(x, P, t, target, predict_step_s, q_body, work, hold, transition, blocks)
+
+
+@jit_cold
 def predict_to_reference(x, P, t, target, predict_step_s, q_body, work, hold, transition, ref_t, ref_x, lin):
     """:func:`predict_to` for the linearised filter: each sub-step about the reference track
     ``ref_t``, ``ref_x`` (:func:`~kalnav_cli.core.linearised.predict_linearised`, ``lin`` its
@@ -225,8 +234,11 @@ def record_outputs_until(t_limit, inclusive, x, P, clock, carry, t0, output_step
         if ref_t.shape[0] > 0:
             clock[_T] = predict_to_reference(x, P, clock[_T], t_out, predict_step_s, q_body, work, hold, transition,
                                              ref_t, ref_x, lin)
+        elif t_out - clock[_T] >= NEGLIGIBLE_SPAN_S:
+            clock[_T] = _predict_to_output(x, P, clock[_T], t_out, predict_step_s, q_body, work, hold, transition,
+                                           blocks)
         else:
-            clock[_T] = predict_to(x, P, clock[_T], t_out, predict_step_s, q_body, work, hold, transition, blocks)
+            clock[_T] = max(clock[_T], t_out)  # as predict_to would: nothing to propagate (no call)
         if abs(x[PITCH]) > pitch_limit_rad:
             _count_clamp(x, pitch_limit_rad, t_out, carry, clock)
         r = k - base

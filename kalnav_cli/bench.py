@@ -163,25 +163,28 @@ def reference_c(reference_dir: Path, work_dir: Path, passes: int = 5):
 
 
 class _Interleaved:
-    """The reference C loop timed a few passes at a time around kalnav's loop passes; the
-    runs' pass times are gathered in ``reference`` (the first run's line with ``loop_s`` of
-    all runs), None when the reference is not there, and kept run by run in ``runs``."""
+    """The reference C loop timed a few passes at a time around kalnav's loop passes: each
+    run's pass times in ``runs``, and ``reference`` the first run's line with ``loop_s`` (and
+    its median) of all runs, None when the reference is not there."""
 
     def __init__(self, reference_dir, work_dir, passes_per_run=3):
         self.reference_dir, self.work_dir, self.passes = reference_dir, work_dir, passes_per_run
-        self.reference = None
+        self.first = None
         self.runs = []
 
     def __call__(self):
         line = reference_c(self.reference_dir, self.work_dir, self.passes)
         if line is None:
             return
+        self.first = line if self.first is None else self.first
         self.runs.append(list(line["loop_s"]))
-        if self.reference is None:
-            self.reference = line
-        else:
-            self.reference["loop_s"] = list(self.reference["loop_s"]) + list(line["loop_s"])
-        self.reference["loop_median_s"] = float(np.median(self.reference["loop_s"]))
+
+    @property
+    def reference(self):
+        if self.first is None:
+            return None
+        loop_s = [seconds for run in self.runs for seconds in run]
+        return self.first | {"loop_s": loop_s, "loop_median_s": float(np.median(loop_s))}
 
 
 def compare_to_reference(loop, reference):

@@ -91,7 +91,9 @@ def test_chunks_of_tables_written_side_by_side_keep_each_tables_order(tmp_path, 
     for name, parts in chunks.items():
         whole = tmp_path / f"whole_{name}.{fmt}"
         write_table(whole, {key: np.concatenate([part[key] for part in parts]) for key in ("t", "k")}, fmt)
-        assert np.array_equal(read_table(out / f"{name}.{fmt}")["k"], np.repeat(np.arange(8), 5))
+        written = read_table(out / f"{name}.{fmt}")
+        assert np.array_equal(written["k"], np.repeat(np.arange(8), 5))
+        pd.testing.assert_frame_equal(written, read_table(whole), check_exact=True)
         if fmt == "csv":  # a Parquet file's row groups differ from one written at once; its rows do not
             assert (out / f"{name}.{fmt}").read_bytes() == whole.read_bytes()
     assert {name.rsplit("_", 1)[0] for name in seen} == {f"kalnav-writer-{name}" for name in chunks}

@@ -1,5 +1,5 @@
 """``python -m kalnav_cli`` runs the command-line interface."""
 
-from kalnav_cli.cli.main import cli
+from kalnav_cli.cli.main import main
 
-cli()
+main()

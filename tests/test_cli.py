@@ -12,6 +12,7 @@ import shutil
 import subprocess
 import sys
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -803,6 +804,23 @@ def test_version_in_process_and_as_a_real_command():
     command = [shutil.which("kalnav")] if shutil.which("kalnav") else [sys.executable, "-m", "kalnav_cli"]
     done = subprocess.run([*command, "--version"], capture_output=True, text=True, timeout=60, check=False)
     assert (done.returncode, done.stdout, done.stderr) == (0, expected, "")
+
+
+def test_console_script_is_main_which_freezes_the_collector_at_exit(tmp_path):
+    # main (the console script and python -m kalnav_cli) exits as cli does, after gc.freeze();
+    # cli itself, called in-process, leaves the collector alone
+    pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
+    scripts = tomllib.loads(pyproject.read_text(encoding="utf-8"))["project"]["scripts"]
+    assert scripts == {"kalnav": "kalnav_cli.cli.main:main"}
+    probe = ("import gc, sys\nfrom kalnav_cli.cli.main import {0}\nsys.argv = ['kalnav', *{1!r}]\n"
+             "try:\n    {0}()\nexcept SystemExit as end:\n    print(end.code, gc.get_freeze_count() > 0)\n")
+    runs = (("main", ["--version"], "0 True"), ("main", ["replay", "absent.csv", "--out", "run", "-q"], "1 True"),
+            ("cli", ["--version"], "0 False"))
+    for entry, argv, expected in runs:
+        done = subprocess.run([sys.executable, "-c", probe.format(entry, argv)], capture_output=True, text=True,
+                              timeout=120, check=False, cwd=tmp_path)
+        assert done.stdout.splitlines()[-1] == expected, done.stderr
+    assert not (tmp_path / "run").exists()
 
 
 def test_simulate_unknown_scenario_names_the_known_ones(in_tmp):

@@ -4,6 +4,7 @@ Exit status: 0 success, 1 a data, config or runtime error (one-line message nami
 row or key), 2 a usage error (click's own).
 """
 
+import gc
 import sys
 import traceback
 
@@ -38,6 +39,20 @@ class KalnavGroup(click.Group):
 def cli(ctx, debug):
     """Replay vehicle sensor logs through Kelly's navigation Kalman filter (CMU-RI-TR-94-19)."""
     ctx.obj = {"debug": debug}
+
+
+def main():
+    """The ``kalnav`` console script and ``python -m kalnav_cli``: :func:`cli`, ending the process.
+
+    Before the interpreter's teardown, the objects still alive are frozen out of the garbage
+    collector (:func:`gc.freeze`): they are freed by reference counting all the same, and the
+    collector's passes over them at exit took 0.3 s of a 3 s replay (1-hour bench log; README:
+    Performance). Called in-process (tests), use :func:`cli`: it leaves the collector alone.
+    """
+    try:
+        cli()
+    finally:
+        gc.freeze()
 
 
 def _register():

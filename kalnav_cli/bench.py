@@ -5,8 +5,9 @@ with encoder 100 Hz, AHRS 50 Hz, steering 20 Hz and GPS 1 Hz (about 616k reading
 with the built-in config reduced to those sensors and a 100 Hz predict step. Measured:
 
 * the replay loop alone (best of several passes): measurement events/s and scalar updates/s;
-* the whole ``kalnav replay`` (Parquet in, every output written) in a child process: wall time
-  and peak memory, for Parquet and for CSV output;
+* the whole ``kalnav replay`` (Parquet in, every output written) in a child process, as a user
+  runs it: wall time (the interpreter's start-up and exit included) and peak memory, for
+  Parquet and for CSV output;
 * the first-run compile time (a child process with an empty numba cache);
 * when the reference C loop of ``shared/bench`` is found, its events/s measured alongside (a
   few passes before the loop's first pass and after each, so that both meet the same spells of
@@ -40,22 +41,23 @@ from kalnav_cli.sim import SCENARIOS, simulate
 BENCH_SENSORS = ("encoder", "steering", "ahrs", "gps")
 BENCH_PREDICT_STEP_S = 0.01
 
-#: A child process that replays a log and reports its own wall time and peak memory. The peak
-#: is the process's own high-water mark (``VmHWM``): on Linux ``ru_maxrss`` of a child started
-#: by (v)fork and exec keeps the parent's resident size at the fork, here the bench's own loaded
-#: log, so it read about 1 GiB whatever the replay used.
+#: The ``kalnav`` command in a child process (its console script's function, ``main``), which
+#: reports its peak memory at exit: the process's own high-water mark (``VmHWM``). On Linux
+#: ``ru_maxrss`` of a child started by (v)fork and exec keeps the parent's resident size at the
+#: fork, here the bench's own loaded log, so it read about 1 GiB whatever the replay used.
 _CHILD = """
-import json, resource, sys, time
-t0 = time.perf_counter()
-from kalnav_cli.pipeline import replay_to_folder
-replay_to_folder([sys.argv[1]], sys.argv[3], sys.argv[2], fmt=sys.argv[4], force=True)
-wall_s = time.perf_counter() - t0
-try:
-    with open("/proc/self/status") as status:
-        peak_kib = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
-except (OSError, StopIteration):
-    peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
-print(json.dumps({"wall_s": wall_s, "peak_mib": peak_kib / 1024}))
+import atexit, json, resource, sys
+from kalnav_cli.cli.main import main
+def report_peak():
+    try:
+        with open("/proc/self/status") as status:
+            peak_kib = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+    except (OSError, StopIteration):
+        peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
+    print(json.dumps({"peak_mib": peak_kib / 1024}))
+atexit.register(report_peak)
+sys.argv = ["kalnav", *sys.argv[1:]]
+main()
 """
 
 
@@ -128,12 +130,12 @@ def time_loop(log_path, config_path, passes: int = 3, between=None):
 
 
 def whole_replay(log_path, config_path, out_dir, fmt: str):
-    """Wall time and peak memory of one replay in a child process (cache warm)."""
-    done = subprocess.run(
-        [sys.executable, "-c", _CHILD, str(log_path), str(config_path), str(out_dir), fmt],
-        check=True, capture_output=True, text=True,
-    )
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    """Wall time and peak memory of ``kalnav replay`` (cache warm) as a user runs it: a child
+    process timed from its start to its end, the interpreter's start-up and exit included."""
+    start = time.perf_counter()
+    done = _replay_child(log_path, config_path, out_dir, fmt)
+    wall_s = time.perf_counter() - start
+    return {"wall_s": wall_s} | json.loads(done.stdout.strip().splitlines()[-1])
 
 
 def compile_time(log_path, config_path, out_dir):
@@ -145,10 +147,18 @@ def compile_time(log_path, config_path, out_dir):
         runs = []
         for _ in range(2):
             start = time.perf_counter()
-            subprocess.run([sys.executable, "-c", _CHILD, str(log_path), str(config_path), str(out_dir), "parquet"],
-                           check=True, capture_output=True, env=env)
+            _replay_child(log_path, config_path, out_dir, "parquet", env)
             runs.append(time.perf_counter() - start)
     return runs[0] - runs[1]
+
+
+def _replay_child(log_path, config_path, out_dir, fmt: str, env=None):
+    """Run ``kalnav replay LOG --config CONFIG --out OUT --format FMT --force --quiet`` in a
+    child process (:data:`_CHILD`); its completed process (stdout: the peak memory line)."""
+    arguments = ["replay", str(log_path), "--config", str(config_path), "--out", str(out_dir), "--format", fmt,
+                 "--force", "--quiet"]
+    return subprocess.run([sys.executable, "-c", _CHILD, *arguments], check=True, capture_output=True, text=True,
+                          env=env)
 
 
 def reference_c(reference_dir: Path, work_dir: Path, passes: int = 5):

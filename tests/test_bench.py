@@ -1,5 +1,7 @@
 """The benchmark's workload is the one the performance issue specifies (no timing is asserted)."""
 
+from pathlib import Path
+
 import numpy as np
 
 from kalnav_cli.bench import BENCH_SENSORS, bench_config_text, build_workload
@@ -78,3 +80,21 @@ def test_the_loop_passes_are_bracketed_by_the_reference_runs(tmp_path):
     loop = time_loop(log_path, config_path, passes=2, between=lambda: calls.append(len(calls)))
     assert len(calls) == 3  # before the first timed pass and after each
     assert len(loop["pass_s"]) == 2 and loop["loop_s"] == min(loop["pass_s"])
+
+
+
+def test_whole_replay_runs_the_command_in_a_child_and_reports_its_peak(tmp_path):
+    from kalnav_cli.bench import whole_replay
+    from kalnav_cli.pipeline import replay
+
+    log = Path(__file__).resolve().parents[1] / "sample_logs" / "urban" / "log.parquet"
+    config = tmp_path / "config.toml"
+    config.write_text(load_config().to_toml(), encoding="utf-8")
+    figures = whole_replay(log, config, tmp_path / "run", "csv")
+    assert set(figures) == {"wall_s", "peak_mib"}
+    assert 0 < figures["wall_s"] and 50 < figures["peak_mib"] < 4096
+    written = read_table(tmp_path / "run" / "states.csv")
+    expected = replay([log], config).tables["states"]
+    assert list(written.columns) == list(expected)
+    np.testing.assert_allclose(written["sigma_yaw"], expected["sigma_yaw"], rtol=1e-12)
+    np.testing.assert_allclose(written["x"], expected["x"], rtol=1e-12)

@@ -93,15 +93,31 @@ def assess_health(summary: dict, residuals, thresholds) -> dict:
             sensors[name] = {"verdict": "withheld", "findings": []}
             continue
         mine = residuals["sensor"] == name
-        rows = {key: column[mine] for key, column in columns.items()}
         findings = [
             finding
             for check in (_rejection_rate, _nis, _bias, _silence, _inert_gate)
-            for finding in check(sensor, rows, span, thresholds)
+            for finding in check(sensor, _SensorRows(columns, mine), span, thresholds)
         ]
         sensors[name] = {"verdict": _worst(f["level"] for f in findings), "findings": findings}
     judged = (s["verdict"] for s in sensors.values() if s["verdict"] not in ("disabled", "withheld"))
     return {"overall": _worst(judged), "thresholds": dataclasses.asdict(thresholds), "sensors": sensors}
+
+
+class _SensorRows:
+    """One sensor's rows of the ledger columns, each column selected when a check first reads it.
+
+    A check is given rows of its own, dropped when it returns, so that only the columns of one
+    check are held at a time: a 10-hour log's encoder has 3.6 M rows, and the six columns
+    selected at once made the health verdict the replay's peak of memory.
+    """
+
+    def __init__(self, columns: dict, mine: np.ndarray):
+        self._columns, self._mine, self._selected = columns, mine, {}
+
+    def __getitem__(self, name: str):
+        if name not in self._selected:
+            self._selected[name] = self._columns[name][self._mine]
+        return self._selected[name]
 
 
 def _all_withheld(sensor) -> bool:
@@ -198,7 +214,10 @@ def _bias(sensor, rows, span, thresholds):
 def _silence(sensor, rows, span, thresholds):
     if sensor["type"] in SPORADIC_TYPES:
         return []
-    times = np.unique(rows["t"][rows["reason"] != "missing"])
+    times = rows["t"][rows["reason"] != "missing"]
+    # the ledger is in time order; sorted anyway for residuals that are not (equal times: gaps of 0)
+    if np.any(times[1:] < times[:-1]):
+        times = np.sort(times)
     edges = np.concatenate([[span[0]], times, [span[1]]])
     gaps = np.diff(edges)
     i = int(np.argmax(gaps))
@@ -221,7 +240,8 @@ def _inert_gate(sensor, rows, span, thresholds):
     for field in distinct(rows["field"][used]):
         mine = used & (rows["field"] == field)
         # RMS innovation over the mean innovation sigma of the field
-        ratios.append(math.sqrt(np.mean(rows["innovation"][mine] ** 2)) / np.mean(rows["innovation_sigma"][mine]))
+        squares = np.square(rows["innovation"][mine])
+        ratios.append(math.sqrt(np.mean(squares)) / np.mean(rows["innovation_sigma"][mine]))
     ratio = float(max(ratios))
     if ratio >= thresholds.inert_gate_ratio:
         return []

@@ -184,6 +184,17 @@ def test_silence_warns_on_the_longest_gap_including_start_and_end():
         "no readings for 12.0 s (0.000 to 12.000 s), longer than 10 s")
 
 
+def test_silence_takes_rows_out_of_time_order_and_repeated_times():
+    # a ledger is in time order; one that is not (or repeats a time, as a reading's components
+    # do) has the same longest gap
+    t = np.arange(600) / RATE_HZ
+    t = np.repeat(t[(t <= 20.0) | (t >= 35.5)], 2)
+    shuffled = np.random.default_rng(3).permutation(t.size)
+    res = ledger(np.resize(normal(), t.size)[shuffled], t=t[shuffled])
+    [finding] = health_of(res)["sensors"]["enc"]["findings"]
+    assert finding["message"] == "no readings for 15.5 s (20.000 to 35.500 s), longer than 10 s"
+
+
 def test_silence_of_a_sensor_without_readings_and_of_rows_without_values():
     empty = ledger([], sensor="gyro")
     health = health_of(ledger(normal()), empty, names=["enc", "gyro"])

@@ -1,7 +1,7 @@
 """Health verdict of a run: per-sensor checks of rejections, NIS, innovation bias, silence, gate.
 
 :func:`assess_health` reads the run summary (:func:`kalnav_cli.summary.build_summary`) and the
-residual ledger, and returns the ``health`` entry of ``summary.json``::
+residual ledger's statistics (:mod:`kalnav_cli.ledger_stats`), and returns the ``health`` entry of ``summary.json``::
 
     {"overall": "pass" | "warn" | "fail",
      "thresholds": {<the [health] config values>},
@@ -36,16 +36,12 @@ Checks, each on one sensor (thresholds are the ``[health]`` keys):
 
 A disabled sensor is reported with verdict ``disabled`` and no findings, and so is a sensor whose
 every reading a what-if run withheld (``--drop``, ``--only``), with verdict ``withheld``: there
-is nothing to judge. Overall is the worst verdict of the other sensors. Values and limits are in SI units and radians; messages use the
-units of ``summary.md`` (degrees). numpy only.
+is nothing to judge. Overall is the worst verdict of the other sensors. Values and limits are
+in SI units and radians; messages use the units of ``summary.md`` (degrees).
 """
 
 import dataclasses
 import math
-
-import numpy as np
-
-from kalnav_cli.coded import distinct, isin
 
 from kalnav_cli.summary import FIELD_DISPLAY
 
@@ -60,19 +56,17 @@ REJECTED_REASONS = USED_REASONS[1:]
 SPORADIC_TYPES = ("survey",)
 
 
-def assess_health(summary: dict, residuals, thresholds) -> dict:
+def assess_health(summary: dict, stats, thresholds) -> dict:
     """The health verdict of a run.
 
     Parameters
     ----------
     summary : dict
         As built by :func:`kalnav_cli.summary.build_summary` (``t_start_s``, ``t_end_s`` and
-        ``sensors`` with ``type``, ``enabled``, ``mean_nis``, ``mean_dof``, ``nis_band_95`` and
-        ``fields`` statistics are used).
-    residuals : mapping of str to numpy.ndarray or Coded, shape (n,) each
-        The residual ledger (columns ``t``, ``sensor``, ``field``, ``innovation``,
-        ``innovation_sigma``, ``gate``, ``reason``; text as str or
-        :class:`~kalnav_cli.coded.Coded`).
+        ``sensors`` with ``type``, ``enabled``, ``components``, ``rejected``, ``mean_nis``,
+        ``mean_dof``, ``nis_band_95`` and ``fields`` statistics are used).
+    stats : LedgerStats
+        The residual ledger's statistics (:class:`~kalnav_cli.ledger_stats.LedgerStats`).
     thresholds : HealthConfig
         The ``[health]`` config section.
 
@@ -82,7 +76,6 @@ def assess_health(summary: dict, residuals, thresholds) -> dict:
         ``{"overall", "thresholds", "sensors"}`` (see the module docstring); sensors in the
         order of ``summary["sensors"]``.
     """
-    columns = {name: residuals[name] for name in ("t", "field", "innovation", "innovation_sigma", "gate", "reason")}
     span = (summary["t_start_s"], summary["t_end_s"])
     sensors = {}
     for name, sensor in summary["sensors"].items():
@@ -92,32 +85,15 @@ def assess_health(summary: dict, residuals, thresholds) -> dict:
         if sensor["components"] and _all_withheld(sensor):
             sensors[name] = {"verdict": "withheld", "findings": []}
             continue
-        mine = residuals["sensor"] == name
+        mine = stats.sensor(name)
         findings = [
             finding
             for check in (_rejection_rate, _nis, _bias, _silence, _inert_gate)
-            for finding in check(sensor, _SensorRows(columns, mine), span, thresholds)
+            for finding in check(sensor, mine, span, thresholds)
         ]
         sensors[name] = {"verdict": _worst(f["level"] for f in findings), "findings": findings}
     judged = (s["verdict"] for s in sensors.values() if s["verdict"] not in ("disabled", "withheld"))
     return {"overall": _worst(judged), "thresholds": dataclasses.asdict(thresholds), "sensors": sensors}
-
-
-class _SensorRows:
-    """One sensor's rows of the ledger columns, each column selected when a check first reads it.
-
-    A check is given rows of its own, dropped when it returns, so that only the columns of one
-    check are held at a time: a 10-hour log's encoder has 3.6 M rows, and the six columns
-    selected at once made the health verdict the replay's peak of memory.
-    """
-
-    def __init__(self, columns: dict, mine: np.ndarray):
-        self._columns, self._mine, self._selected = columns, mine, {}
-
-    def __getitem__(self, name: str):
-        if name not in self._selected:
-            self._selected[name] = self._columns[name][self._mine]
-        return self._selected[name]
 
 
 def _all_withheld(sensor) -> bool:
@@ -150,12 +126,11 @@ def _display(field: str, value_si: float) -> str:
     return f"{value_si * scale:.3g} {unit}"
 
 
-def _rejection_rate(sensor, rows, span, thresholds):
-    used = isin(rows["reason"], USED_REASONS)
-    n_used = int(used.sum())
+def _rejection_rate(sensor, stats, span, thresholds):
+    n_used = sum(stats.count(r) for r in USED_REASONS)
     if n_used == 0:
         return []
-    counts = {r: int(np.sum(rows["reason"] == r)) for r in REJECTED_REASONS if np.any(rows["reason"] == r)}
+    counts = {r: n for r in REJECTED_REASONS if (n := stats.count(r))}
     rate = sum(counts.values()) / n_used
     for level, limit in (("fail", thresholds.max_rejection_rate_fail), ("warn", thresholds.max_rejection_rate_warn)):
         if rate > limit:
@@ -166,7 +141,7 @@ def _rejection_rate(sensor, rows, span, thresholds):
     return []
 
 
-def _nis(sensor, rows, span, thresholds):
+def _nis(sensor, stats, span, thresholds):
     if sensor["mean_nis"] is None:
         return []
     mean, dof = sensor["mean_nis"], sensor["mean_dof"]
@@ -190,17 +165,16 @@ def _nis(sensor, rows, span, thresholds):
     return []
 
 
-def _bias(sensor, rows, span, thresholds):
+def _bias(sensor, stats, span, thresholds):
     findings = []
-    accepted = rows["reason"] == "accepted"
-    for field, stats in sensor["fields"].items():
-        n = stats["accepted"]
+    for field, field_stats in sensor["fields"].items():
+        n = field_stats["accepted"]
         if n == 0:
             continue
-        mean, rms = stats["innovation_mean"], stats["innovation_rms"]
+        mean, rms = field_stats["innovation_mean"], field_stats["innovation_rms"]
         # standard error of the mean innovation: RMS / sqrt(n)
         standard_error = rms / math.sqrt(n)
-        mean_sigma = float(np.mean(rows["innovation_sigma"][accepted & (rows["field"] == field)]))
+        mean_sigma = stats.sigma_mean(field)
         limit = max(thresholds.bias_sigma_multiple * standard_error, thresholds.bias_fraction_of_sigma * mean_sigma)
         if abs(mean) > limit:
             message = (f"{field} innovations have mean {_display(field, mean)}, {abs(mean) / standard_error:.3g} "
@@ -211,42 +185,30 @@ def _bias(sensor, rows, span, thresholds):
     return findings
 
 
-def _silence(sensor, rows, span, thresholds):
+def _silence(sensor, stats, span, thresholds):
     if sensor["type"] in SPORADIC_TYPES:
         return []
-    times = rows["t"][rows["reason"] != "missing"]
-    # the ledger is in time order; sorted anyway for residuals that are not (equal times: gaps of 0)
-    if np.any(times[1:] < times[:-1]):
-        times = np.sort(times)
-    edges = np.concatenate([[span[0]], times, [span[1]]])
-    gaps = np.diff(edges)
-    i = int(np.argmax(gaps))
-    gap = float(gaps[i])
+    gap, start, end, heard = stats.longest_silence(span)
     if gap <= thresholds.max_silence_s:
         return []
-    if times.size == 0:
+    if not heard:
         message = f"no readings in the run ({span[0]:.3f} to {span[1]:.3f} s)"
     else:
-        message = f"no readings for {gap:.1f} s ({edges[i]:.3f} to {edges[i + 1]:.3f} s)"
+        message = f"no readings for {gap:.1f} s ({start:.3f} to {end:.3f} s)"
     message += f", longer than {thresholds.max_silence_s:g} s"
     return [_finding("silence", "warn", message, gap, thresholds.max_silence_s)]
 
 
-def _inert_gate(sensor, rows, span, thresholds):
-    used = isin(rows["reason"], ("accepted", "gated")) & np.isfinite(rows["gate"])
-    if not used.any():
+def _inert_gate(sensor, stats, span, thresholds):
+    # per field: RMS innovation over mean innovation sigma, over the components that met the gate
+    ratios = stats.gate_ratios()
+    if not ratios:
         return []
-    ratios = []
-    for field in distinct(rows["field"][used]):
-        mine = used & (rows["field"] == field)
-        # RMS innovation over the mean innovation sigma of the field
-        squares = np.square(rows["innovation"][mine])
-        ratios.append(math.sqrt(np.mean(squares)) / np.mean(rows["innovation_sigma"][mine]))
     ratio = float(max(ratios))
     if ratio >= thresholds.inert_gate_ratio:
         return []
     # a reading is gated once a component is about sqrt(g) sigmas, i.e. sqrt(g) / ratio RMS innovations, off
-    off = math.sqrt(float(np.min(rows["gate"][used]))) / ratio if ratio > 0 else math.inf
+    off = math.sqrt(stats.gate_min) / ratio if ratio > 0 else math.inf
     message = (f"gate nearly inert: the RMS innovation is {ratio:.3g} of the mean innovation sigma in every field "
                f"(limit {thresholds.inert_gate_ratio:g}), so a reading must be about {off:.0f} RMS innovations "
                f"off to be gated: the sensor's sigma is far too large")

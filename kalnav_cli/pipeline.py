@@ -35,6 +35,7 @@ from kalnav_cli.initialisation import initial_estimate
 from kalnav_cli.io.logs import read_logs
 from kalnav_cli.io.tables import return_freed_memory
 from kalnav_cli.io.writers import RunWriter, write_run
+from kalnav_cli.ledger_stats import LedgerStats
 from kalnav_cli.models.dispatch import MAX_PARAMS, MODEL_MODULES, filter_readings, sensor_parameters
 from kalnav_cli.models.registry import ALL_FIELDS, MAX_FIELDS, SENSOR_TYPES
 from kalnav_cli.reference import linearisation
@@ -207,8 +208,6 @@ class PreparedReplay:
     initialisation : dict or None
         Where each initial state came from (:class:`~kalnav_cli.initialisation.Initialisation`
         ``record``), None for ``filter.init = "absolute"`` (the ``[filter.initial]`` values).
-    ledger_size : int
-        Number of residual ledger rows the run will have.
     linearisation : dict or None
         The filter mode, its reference and the covariance transition
         (:func:`~kalnav_cli.reference.linearisation` ``note``), None for the default extended
@@ -229,7 +228,6 @@ class PreparedReplay:
     loop_arguments: tuple
     alterations: "dict | None"
     initialisation: "dict | None"
-    ledger_size: int
     linearisation: "dict | None" = None
     augmentation: "Augmentation | None" = None
     nav_frame: "NavFrame | None" = None
@@ -364,8 +362,7 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
     recorded_init = None if config.filter.init == "absolute" else init.record
     return_freed_memory()  # what reading and ordering freed
     return PreparedReplay(log, sensors, sensor_index, event_z, order, arguments, altered.record, recorded_init,
-                          int(event_rows.sum()), linearised, augmentation, nav_frame,
-                          config.nav_frame.write_geodetic)
+                          linearised, augmentation, nav_frame, config.nav_frame.write_geodetic)
 
 
 def replay(log_paths, config=None, overrides=(), sort=False, command_line=None, progress=None,
@@ -451,34 +448,30 @@ def _run(prepared, config, command_line, progress, emit):
             f"row {log.row_index[e] + 1}; check the process noise and the sensor sigmas"
         )
     sink.close()
-    residuals = sink.kept_residuals()
-    summary = build_summary(residuals, sink.track, out, log, prepared.sensors)
+    summary = build_summary(sink.stats, sink.track, out, log, prepared.sensors)
     notes = run_notes(prepared)
     summary.update(notes)
     if prepared.augmentation.states:
         summary["calibration_states"] = prepared.augmentation.estimates(out["final_x"], out["final_P"],
                                                                         summary["duration_s"])
         summary["warnings"] += Augmentation.warnings(summary["calibration_states"])
-    summary["health"] = assess_health(summary, residuals, config.health)
+    summary["health"] = assess_health(summary, sink.stats, config.health)
     manifest = build_manifest(config, log, command_line, prepared.nav_frame) | notes
     return summary, manifest
 
-
-#: The residual columns the summary and the health verdict read; kept in memory over the run.
-SUMMARY_COLUMNS = ("t", "sensor", "field", "reason", "accepted", "innovation", "innovation_sigma", "nis", "dof",
-                   "gate", "first_of_reading")
 
 #: The tables of a run folder, in writing order.
 TABLE_NAMES = ("states", "covariance", "residuals")
 
 
 class _TableSink:
-    """The loop's sink: turns each chunk's rows into table rows for ``emit``, keeps the
-    residual columns the summary needs, and the track's length (:class:`Track`)."""
+    """The loop's sink: turns each chunk's rows into table rows for ``emit``, and gathers the
+    ledger's statistics (:class:`~kalnav_cli.ledger_stats.LedgerStats`) and the track's length
+    (:class:`Track`) for the summary: no ledger row is kept."""
 
     def __init__(self, prepared, emit):
         self.prepared, self.emit = prepared, emit
-        self.kept, self.n_kept = None, 0
+        self.stats = LedgerStats(prepared.sensors.names, ALL_FIELDS)
         self.track = Track()
         self.emitted = set()
 
@@ -495,28 +488,7 @@ class _TableSink:
         residuals = tables["residuals"]
         first = np.ones(len(residuals["t"]), dtype=bool)
         first[1:] = ledger["ledger_event"][1:] != ledger["ledger_event"][:-1]
-        self._keep(residuals | {"first_of_reading": first})
-
-    def _keep(self, residuals):
-        """Copy this chunk's :data:`SUMMARY_COLUMNS` into the run-long columns (allocated once
-        for every ledger row, so that nothing is joined at the end); codes as int16, dof int8."""
-        n = len(residuals["t"])
-        if self.kept is None:
-            size = self.prepared.ledger_size
-            self.kept = {}
-            for name in SUMMARY_COLUMNS:
-                column = residuals[name]
-                if isinstance(column, Coded):
-                    self.kept[name] = Coded(np.zeros(size, np.int16), column.labels)
-                else:
-                    self.kept[name] = np.zeros(size, np.int8 if name == "dof" else column.dtype)
-        for name in SUMMARY_COLUMNS:
-            column, target = residuals[name], self.kept[name]
-            if isinstance(column, Coded):
-                target.codes[self.n_kept:self.n_kept + n] = column.codes
-            else:
-                target[self.n_kept:self.n_kept + n] = column
-        self.n_kept += n
+        self.stats.add(residuals | {"first_of_reading": first})
 
     def _emit(self, name, columns):
         if name == "states" and self.prepared.geodetic_states:
@@ -536,10 +508,6 @@ class _TableSink:
         for name in TABLE_NAMES:
             if name not in self.emitted:
                 self._emit(name, tables[name])
-
-    def kept_residuals(self) -> dict:
-        """The :data:`SUMMARY_COLUMNS` of every ledger row."""
-        return self.kept
 
 
 class Track:

@@ -1,6 +1,7 @@
 """Run summary: per-sensor acceptance, innovation statistics and NIS against its chi-square band.
 
-Built from the loop's output arrays, its filter events and the ledger table (numpy/scipy only); rendered as
+Built from the loop's output arrays, its filter events and the ledger's statistics
+(:mod:`kalnav_cli.ledger_stats`; numpy/scipy only); rendered as
 ``summary.json`` (SI units, radians) and ``summary.md`` (angles in degrees).
 """
 
@@ -8,7 +9,6 @@ import math
 
 import numpy as np
 
-from kalnav_cli.coded import distinct
 from kalnav_cli.core.chi2 import chi2_band
 from kalnav_cli.core.state import IS_ANGLE, STATE_NAMES, STATE_UNITS
 from kalnav_cli.replay import records
@@ -49,40 +49,32 @@ def nis_band(total_dof: int, n_readings: int, probability: float = NIS_BAND_PROB
     return [float(lo / n_readings), float(hi / n_readings)]
 
 
-def _sensor_summary(name, type_name, enabled, res, n_rows):
-    mine = res["sensor"] == name
-    reasons = res["reason"][mine]
-    accepted = res["accepted"][mine]
+def _sensor_summary(type_name, enabled, stats, n_rows):
+    """The ``sensors`` entry of one sensor from its :class:`~kalnav_cli.ledger_stats.SensorStats`."""
     summary = {
         "type": type_name,
         "enabled": bool(enabled),
         "rows": int(n_rows),
-        "components": int(mine.sum()),
-        "accepted": int(accepted.sum()),
-        "rejected": {r: int(n) for r in records.REASON_NAMES[1:] if (n := np.sum(reasons == r))},
+        "components": stats.components,
+        "accepted": stats.accepted(),
+        "rejected": {r: n for r in records.REASON_NAMES[1:] if (n := stats.count(r))},
         "fields": {},
     }
-    innov = res["innovation"][mine]
-    fields = res["field"][mine]
-    for field in distinct(fields):
-        use = accepted & (fields == field)
-        values = innov[use]
+    for field in stats.fields:
+        n = stats.accepted(field)
         summary["fields"][field] = {
-            "accepted": int(use.sum()),
-            "innovation_mean": float(values.mean()) if values.size else None,
-            "innovation_rms": float(math.sqrt(np.mean(values**2))) if values.size else None,
+            "accepted": n,
+            "innovation_mean": stats.innovation_mean(field) if n else None,
+            "innovation_rms": stats.innovation_rms(field) if n else None,
         }
     # one NIS per accepted reading (the ledger repeats it on each component of the reading)
-    reading = res["first_of_reading"][mine] & accepted
-    n_readings = int(reading.sum())
+    n_readings = stats.readings_accepted
     summary["readings_accepted"] = n_readings
     if n_readings:
-        nis = res["nis"][mine][reading]
-        dof = res["dof"][mine][reading]
-        band = nis_band(int(dof.sum()), n_readings)
-        mean_nis = float(nis.mean())
+        band = nis_band(stats.dof_sum, n_readings)
+        mean_nis = stats.nis_sum / n_readings
         summary["mean_nis"] = mean_nis
-        summary["mean_dof"] = float(dof.mean())
+        summary["mean_dof"] = stats.dof_sum / n_readings
         summary["nis_band_95"] = band
         summary["nis_in_band"] = bool(band[0] <= mean_nis <= band[1])
     else:
@@ -90,15 +82,13 @@ def _sensor_summary(name, type_name, enabled, res, n_rows):
     return summary
 
 
-def build_summary(res, track, out, log, sensors):
+def build_summary(stats, track, out, log, sensors):
     """Summary document of a run (see module docstring); deterministic, JSON-serialisable.
 
     Parameters
     ----------
-    res : dict
-        The residual ledger's columns ``t, sensor, field, reason, accepted, innovation,
-        innovation_sigma, nis, dof, gate`` (text columns :class:`~kalnav_cli.coded.Coded`) and
-        ``first_of_reading`` (bool: the row is the first component of its reading).
+    stats : LedgerStats
+        The residual ledger's statistics (:class:`~kalnav_cli.ledger_stats.LedgerStats`).
     track
         ``rows`` and ``distance_m`` of the state track (:class:`kalnav_cli.pipeline.Track`).
     out : dict
@@ -119,7 +109,7 @@ def build_summary(res, track, out, log, sensors):
     events = filter_event_records(out, sensors.names)
     warnings += filter_event_warnings(events)
     final_sigma = np.sqrt(np.clip(np.diag(out["final_P"]), 0.0, None))
-    accepted = int(res["accepted"].sum())
+    accepted = int(stats.accepted.sum())
     return {
         "t_start_s": float(log.t.min()),
         "t_end_s": float(out["final_t"]),
@@ -127,16 +117,16 @@ def build_summary(res, track, out, log, sensors):
         "distance_m": track.distance_m,
         "rows_read": int(log.t.size),
         "state_rows": int(track.rows),
-        "measurement_components": int(res["t"].size),
+        "measurement_components": stats.rows,
         "accepted": accepted,
-        "rejected": int(res["t"].size - accepted),
+        "rejected": stats.rows - accepted,
         "duplicates": int(log.n_duplicates),
         "sorted_rows_moved": int(log.n_sorted_moved),
         "silent_sensors": list(log.silent_sensors),
         "final_state": {n: float(v) for n, v in zip(STATE_NAMES, out["final_x"])},
         "final_sigma": {n: float(v) for n, v in zip(STATE_NAMES, final_sigma)},
         "sensors": {
-            name: _sensor_summary(name, type_name, enabled, res, rows_per_sensor[i])
+            name: _sensor_summary(type_name, enabled, stats.sensor(name), rows_per_sensor[i])
             for i, (name, type_name, enabled) in enumerate(zip(sensors.names, sensors.types, sensors.enabled))
         },
         "filter_events": events,

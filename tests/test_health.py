@@ -8,11 +8,15 @@ from click.testing import CliRunner
 from scipy.stats import chi2
 
 from kalnav_cli.cli.main import cli
+from kalnav_cli.coded import Coded
 from kalnav_cli.config import load_config
 from kalnav_cli.errors import ConfigError
 from kalnav_cli.health import assess_health, failures
 from kalnav_cli.io.writers import write_table
+from kalnav_cli.ledger_stats import LedgerStats
+from kalnav_cli.models.registry import ALL_FIELDS
 from kalnav_cli.pipeline import replay
+from kalnav_cli.replay.records import REASON_NAMES
 from kalnav_cli.sim import simulate
 from kalnav_cli.summary import nis_band, summary_markdown
 
@@ -72,7 +76,19 @@ def health_of(*ledgers, names=None, types=None, enabled=None, thresholds=THRESHO
         "sensors": {n: sensor_summary(r, t, e) for n, r, t, e in zip(names, ledgers, types, enabled)},
     }
     residuals = {key: np.concatenate([res[key] for res in ledgers]) for key in ledgers[0]}
-    return assess_health(summary, residuals, thresholds)
+    return assess_health(summary, stats_of(residuals, names), thresholds)
+
+
+def stats_of(residuals, names):
+    """The LedgerStats of a test ledger (text columns as str; every component its own reading)."""
+    stats = LedgerStats(names, ALL_FIELDS)
+    coded = {key: Coded(np.array([labels.index(text) for text in residuals[key]], dtype=np.int64), labels)
+             for key, labels in (("sensor", tuple(names)), ("field", ALL_FIELDS), ("reason", REASON_NAMES))}
+    accepted = residuals["reason"] == "accepted"
+    stats.add(residuals | coded | {
+        "accepted": accepted, "nis": (residuals["innovation"] / residuals["innovation_sigma"]) ** 2,
+        "dof": np.ones(accepted.size, np.int64), "first_of_reading": np.ones(accepted.size, bool)})
+    return stats
 
 
 def normal(n=600, scale=1.0, seed=0):
@@ -184,15 +200,16 @@ def test_silence_warns_on_the_longest_gap_including_start_and_end():
         "no readings for 12.0 s (0.000 to 12.000 s), longer than 10 s")
 
 
-def test_silence_takes_rows_out_of_time_order_and_repeated_times():
-    # a ledger is in time order; one that is not (or repeats a time, as a reading's components
-    # do) has the same longest gap
+def test_silence_with_repeated_times_and_a_ledger_out_of_time_order():
+    # a reading's components share its time (gaps of 0); a ledger out of time order is refused
     t = np.arange(600) / RATE_HZ
     t = np.repeat(t[(t <= 20.0) | (t >= 35.5)], 2)
-    shuffled = np.random.default_rng(3).permutation(t.size)
-    res = ledger(np.resize(normal(), t.size)[shuffled], t=t[shuffled])
+    res = ledger(np.resize(normal(), t.size), t=t)
     [finding] = health_of(res)["sensors"]["enc"]["findings"]
     assert finding["message"] == "no readings for 15.5 s (20.000 to 35.500 s), longer than 10 s"
+    shuffled = {key: column[np.random.default_rng(3).permutation(t.size)] for key, column in res.items()}
+    with pytest.raises(ValueError, match="the times of sensor 'enc' go backwards"):
+        health_of(shuffled)
 
 
 def test_silence_of_a_sensor_without_readings_and_of_rows_without_values():
@@ -246,9 +263,11 @@ def test_inert_gate_needs_every_field_inert():
     x = ledger(normal(scale=0.05), field="x", sensor="gps")
     y = ledger(normal(scale=1.0), field="y", sensor="gps")
     both = {key: np.concatenate([x[key], y[key]]) for key in x}
+    in_time_order = np.argsort(both["t"], kind="stable")  # as a ledger is
+    both = {key: column[in_time_order] for key, column in both.items()}
     summary = {"t_start_s": 0.0, "t_end_s": DURATION_S, "sensors": {"gps": {
         **sensor_summary(x, "gps"), "fields": {}, "mean_nis": None}}}
-    assert assess_health(summary, both, THRESHOLDS)["sensors"]["gps"]["findings"] == []
+    assert assess_health(summary, stats_of(both, ["gps"]), THRESHOLDS)["sensors"]["gps"]["findings"] == []
 
 
 def test_overall_is_the_worst_verdict_and_failures_names_sensor_and_check():

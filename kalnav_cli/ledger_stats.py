@@ -88,18 +88,22 @@ class LedgerStats:
         pair = sensor * n_fields + rows["field"].codes
         self.by_reason += np.bincount(sensor * len(self.reason_names) + reason,
                                       minlength=self.by_reason.size).reshape(self.by_reason.shape)
-        seen, first = np.unique(pair, return_index=True)
+        # the first row of each (sensor, field) not seen before: after the first chunks, none
         first_row = self.field_first_row.reshape(-1)
-        first_row[seen] = np.minimum(first_row[seen], self.rows + first)
+        for k in np.flatnonzero((self._per_pair(pair) > 0).reshape(-1) & (first_row == _NEVER)):
+            first_row[k] = self.rows + int(np.argmax(pair == k))
         self._add_accepted(rows, sensor, pair)
         met = ((reason == records.ACCEPTED) | (reason == records.GATED)) & np.isfinite(rows["gate"])
         innovation = rows["innovation"][met]
-        self.gate_met += self._per_pair(pair[met])
+        met_per_pair = self._per_pair(pair[met])
+        self.gate_met += met_per_pair
         self.gate_sq_sum += self._per_pair(pair[met], innovation * innovation)
         self.gate_sigma_sum += self._per_pair(pair[met], rows["innovation_sigma"][met])
-        np.minimum.at(self.gate_min, sensor[met], rows["gate"][met])
+        # (one sensor at a time: numpy.minimum.at took 5 ms a chunk)
+        for s in np.flatnonzero(met_per_pair.sum(axis=1)):
+            self.gate_min[s] = min(self.gate_min[s], float(np.min(rows["gate"][met & (sensor == s)])))
         heard = reason != records.MISSING
-        for s in np.unique(sensor[heard]):
+        for s in np.flatnonzero(np.bincount(sensor[heard], minlength=n_sensors)):
             self._add_times(int(s), rows["t"][heard & (sensor == s)])
         self.rows += m
 

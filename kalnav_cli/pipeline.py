@@ -290,6 +290,7 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
     # no reference left here to the file-order readings, which are dropped below once in event
     # order (a 10-hour log's readings held twice were 190 MiB more at the peak)
     del read
+    return_freed_memory()  # what reading freed, before the ordering's copies
     if log.t.size == 0:
         found = "; ".join(log.warnings)
         raise KalnavError("no readings in " + ", ".join(str(p) for p in log_paths) + (f" ({found})" if found else ""))

@@ -44,23 +44,30 @@ def random_ledger(n=6000, seed=4):
     }
 
 
+def take(ledger, rows):
+    """The ledger's rows ``rows`` (a slice or a mask), Coded columns included."""
+    return {key: Coded(column.codes[rows], column.labels) if isinstance(column, Coded) else column[rows]
+            for key, column in ledger.items()}
+
+
 def in_chunks(ledger, bounds):
     stats = LedgerStats(SENSORS, ALL_FIELDS)
     for begin, end in zip(bounds[:-1], bounds[1:]):
-        stats.add({key: column[begin:end] for key, column in ledger.items()})
+        stats.add(take(ledger, slice(begin, end)))
     return stats
 
 
 def whole_column_figures(ledger, name, span):
     """The figures as the summary and health verdict computed them over the whole columns."""
-    mine = ledger["sensor"] == name
-    rows = {key: column[mine] for key, column in ledger.items()}
+    text = {key: ledger[key].strings() for key in ("sensor", "field", "reason")}
+    mine = text["sensor"] == name
+    rows = {key: column[mine] for key, column in (ledger | text).items()}
     reason, field = rows["reason"], rows["field"]
     accepted = rows["accepted"]
     figures = {
         "components": int(mine.sum()),
         "by_reason": {r: int(np.sum(reason == r)) for r in REASON_NAMES},
-        "fields": field.distinct(),
+        "fields": list(dict.fromkeys(field)),
         "accepted": {},
     }
     for f in figures["fields"]:
@@ -70,7 +77,7 @@ def whole_column_figures(ledger, name, span):
                                   float(np.mean(rows["innovation_sigma"][use])))
     reading = rows["first_of_reading"] & accepted
     figures["readings"] = (int(reading.sum()), float(np.sum(rows["nis"][reading])), int(np.sum(rows["dof"][reading])))
-    met = reason.isin(("accepted", "gated")) & np.isfinite(rows["gate"])
+    met = np.isin(reason, ["accepted", "gated"]) & np.isfinite(rows["gate"])
     figures["gate_ratios"] = [
         math.sqrt(np.mean(rows["innovation"][met & (field == f)] ** 2)) / np.mean(rows["innovation_sigma"][met & (field == f)])
         for f in ALL_FIELDS if np.any(met & (field == f))
@@ -126,8 +133,8 @@ def test_chunked_statistics_equal_the_whole_columns(chunking):
 
 def test_no_components_of_a_sensor_and_its_silence_the_whole_span():
     ledger = random_ledger(n=200)
-    keep = ledger["sensor"] != "ahrs"
-    stats = in_chunks({key: column[keep] for key, column in ledger.items()}, [0, int(keep.sum())])
+    keep = ledger["sensor"].strings() != "ahrs"
+    stats = in_chunks(take(ledger, keep), [0, int(keep.sum())])
     ahrs = stats.sensor("ahrs")
     assert (ahrs.components, ahrs.fields, ahrs.accepted(), ahrs.gate_ratios()) == (0, [], 0, [])
     assert math.isnan(ahrs.innovation_mean("yaw")) and ahrs.gate_min == math.inf
@@ -137,9 +144,9 @@ def test_no_components_of_a_sensor_and_its_silence_the_whole_span():
 def test_rows_out_of_time_order_and_other_labels_are_refused():
     ledger = random_ledger(n=300)
     stats = LedgerStats(SENSORS, ALL_FIELDS)
-    stats.add({key: column[150:] for key, column in ledger.items()})
+    stats.add(take(ledger, slice(150, None)))
     with pytest.raises(ValueError, match="go backwards"):
-        stats.add({key: column[:150] for key, column in ledger.items()})
+        stats.add(take(ledger, slice(None, 150)))
     other = ledger | {"sensor": Coded(ledger["sensor"].codes, ("a", "b", "c"))}
     with pytest.raises(ValueError, match="sensor labels"):
         LedgerStats(SENSORS, ALL_FIELDS).add(other)

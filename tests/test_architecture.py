@@ -212,3 +212,27 @@ def test_kalnav_evaluate_does_not_load_matplotlib(tmp_path, import_plots):
         assert "matplotlib" in loaded and "kalnav_cli.plots" in loaded
     else:
         assert loaded == []
+
+
+REPLAY_SCRIPT = """
+import sys
+from kalnav_cli.pipeline import replay
+result = replay([sys.argv[1]], overrides=sys.argv[2:])
+print(result.summary["rows_read"], " ".join(sorted({m.split(".")[0] for m in sys.modules} & {"pyproj", "matplotlib"})))
+"""
+
+
+GEODETIC_STATES = ['nav_frame.origin="configured"', "nav_frame.origin_lat_deg=49.0", "nav_frame.origin_lon_deg=8.4",
+                   "nav_frame.write_geodetic=true"]
+
+
+@pytest.mark.parametrize("overrides", [[], GEODETIC_STATES], ids=["local", "geodetic states"])
+def test_a_replay_imports_pyproj_only_for_geodetic_coordinates(overrides):
+    # pyproj costs a replay of a log in local metres 0.06 s to import; it is imported where a
+    # conversion needs it
+    log = PACKAGE.parent / "sample_logs" / "urban" / "log.parquet"
+    done = subprocess.run([sys.executable, "-c", REPLAY_SCRIPT, str(log), *overrides], cwd=PACKAGE.parent,
+                          capture_output=True, text=True, check=True)
+    rows, *loaded = done.stdout.split()
+    assert int(rows) > 40000
+    assert loaded == (["pyproj"] if overrides else [])

@@ -14,12 +14,15 @@ about distance * height error / 6400 km, 1.6 cm at 1 km and 100 m) or exact (UTM
 
 from dataclasses import asdict, dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-from pyproj import Transformer
 
 from kalnav_cli.errors import KalnavError
 from kalnav_cli.geodesy.series import utm_zone, wrap_lon_deg
+
+if TYPE_CHECKING:
+    from pyproj import Transformer  # imported where used: a replay without geodetic fixes never needs it
 
 DATUM = "WGS84"
 #: EPSG codes: WGS-84 geographic 3D (lat, lon, ellipsoidal height) and geocentric (ECEF).
@@ -209,15 +212,19 @@ def _arrays(a, b, c):
 
 
 @lru_cache(maxsize=64)
-def _transformer(source: int, target: int) -> Transformer:
+def _transformer(source: int, target: int) -> "Transformer":
     """The PROJ transformation between two EPSG codes, axes in x/lon-first order."""
+    from pyproj import Transformer  # here: a replay without geodetic fixes never imports pyproj (0.06 s)
+
     return Transformer.from_crs(f"EPSG:{source}", f"EPSG:{target}", always_xy=True)
 
 
 @lru_cache(maxsize=64)
-def _topocentric(lat0_deg: float, lon0_deg: float, h0_m: float, from_geodetic: bool) -> Transformer:
+def _topocentric(lat0_deg: float, lon0_deg: float, h0_m: float, from_geodetic: bool) -> "Transformer":
     """PROJ's topocentric conversion (ECEF -> ENU at the origin, SPEC 10.3), after the
     geodetic -> ECEF step (``cart``) when ``from_geodetic``."""
+    from pyproj import Transformer  # here: as in _transformer
+
     topocentric = f"+step +proj=topocentric +ellps=WGS84 +lat_0={lat0_deg!r} +lon_0={lon0_deg!r} +h_0={h0_m!r}"
     cart = "+step +proj=cart +ellps=WGS84 " if from_geodetic else ""
     return Transformer.from_pipeline(f"+proj=pipeline {cart}{topocentric}")

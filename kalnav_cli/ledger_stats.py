@@ -14,9 +14,9 @@ selecting them per sensor made the verdict the replay's peak of memory). Gathere
 * per sensor: the smallest gate met, and the times of its components (every reason but
   ``missing``): the first, the last, and the longest gap between two, first found first.
 
-Sums run in row order, chunk by chunk: deterministic, but not numpy's pairwise sums over whole
-columns, so a mean can differ from ``numpy.mean`` of the ledger's column in its last digits.
-numpy only.
+Sums run in row order (one compiled pass a chunk, :mod:`kalnav_cli.replay.ledger_sums`):
+deterministic, but not numpy's pairwise sums over whole columns, so a mean can differ from
+``numpy.mean`` of the ledger's column in its last digits.
 """
 
 import math
@@ -24,9 +24,14 @@ import math
 import numpy as np
 
 from kalnav_cli.replay import records
+from kalnav_cli.replay.ledger_sums import accumulate_ledger
 
 #: Row index that no row has: a field not yet seen.
 _NEVER = np.iinfo(np.int64).max
+
+#: The dtype of each column the compiled pass reads (one dtype each: one compiled signature).
+_ROW_DTYPES = {"accepted": bool, "innovation": np.float64, "innovation_sigma": np.float64, "nis": np.float64,
+               "gate": np.float64, "dof": np.int64, "first_of_reading": bool, "t": np.float64}
 
 
 class LedgerStats:
@@ -60,7 +65,8 @@ class LedgerStats:
         self.gap_from_t, self.gap_to_t = np.full(n_sensors, np.nan), np.full(n_sensors, np.nan)
 
     def add(self, rows: dict):
-        """Add the next ledger rows, in the ledger's (time) order.
+        """Add the next ledger rows, in the ledger's (time) order
+        (:func:`~kalnav_cli.replay.ledger_sums.accumulate_ledger`).
 
         Parameters
         ----------
@@ -73,77 +79,25 @@ class LedgerStats:
         Raises
         ------
         ValueError
-            Labels other than this object's, or a sensor's times going backwards.
+            Labels other than this object's, or a sensor's times going backwards (the
+            statistics are then incomplete).
         """
         for name, labels in (("sensor", self.sensor_names), ("field", self.field_names),
                              ("reason", self.reason_names)):
             if tuple(rows[name].labels) != labels:
                 raise ValueError(f"ledger statistics: {name} labels {rows[name].labels} instead of {labels}")
-        m = len(rows["t"])
-        if m == 0:
-            return
-        sensor = rows["sensor"].codes.astype(np.int64)
-        reason = rows["reason"].codes.astype(np.int64)
-        n_sensors, n_fields = self.field_first_row.shape
-        pair = sensor * n_fields + rows["field"].codes
-        self.by_reason += np.bincount(sensor * len(self.reason_names) + reason,
-                                      minlength=self.by_reason.size).reshape(self.by_reason.shape)
-        # the first row of each (sensor, field) not seen before: after the first chunks, none
-        first_row = self.field_first_row.reshape(-1)
-        for k in np.flatnonzero((self._per_pair(pair) > 0).reshape(-1) & (first_row == _NEVER)):
-            first_row[k] = self.rows + int(np.argmax(pair == k))
-        self._add_accepted(rows, sensor, pair)
-        met = ((reason == records.ACCEPTED) | (reason == records.GATED)) & np.isfinite(rows["gate"])
-        innovation = rows["innovation"][met]
-        met_per_pair = self._per_pair(pair[met])
-        self.gate_met += met_per_pair
-        self.gate_sq_sum += self._per_pair(pair[met], innovation * innovation)
-        self.gate_sigma_sum += self._per_pair(pair[met], rows["innovation_sigma"][met])
-        # (one sensor at a time: numpy.minimum.at took 5 ms a chunk)
-        for s in np.flatnonzero(met_per_pair.sum(axis=1)):
-            self.gate_min[s] = min(self.gate_min[s], float(np.min(rows["gate"][met & (sensor == s)])))
-        heard = reason != records.MISSING
-        for s in np.flatnonzero(np.bincount(sensor[heard], minlength=n_sensors)):
-            self._add_times(int(s), rows["t"][heard & (sensor == s)])
-        self.rows += m
-
-    def _add_accepted(self, rows, sensor, pair):
-        """The accepted components' sums, and the accepted readings' NIS and dof."""
-        accepted = rows["accepted"]
-        innovation = rows["innovation"][accepted]
-        self.accepted += self._per_pair(pair[accepted])
-        self.innovation_sum += self._per_pair(pair[accepted], innovation)
-        self.innovation_sq_sum += self._per_pair(pair[accepted], innovation * innovation)
-        self.sigma_sum += self._per_pair(pair[accepted], rows["innovation_sigma"][accepted])
-        reading = accepted & rows["first_of_reading"]
-        n_sensors = self.readings_accepted.size
-        self.readings_accepted += np.bincount(sensor[reading], minlength=n_sensors)
-        self.nis_sum += np.bincount(sensor[reading], weights=rows["nis"][reading], minlength=n_sensors)
-        # dof are small integers: their float sums are exact
-        self.dof_sum += np.rint(np.bincount(sensor[reading], weights=rows["dof"][reading],
-                                            minlength=n_sensors)).astype(np.int64)
-
-    def _per_pair(self, pair, weights=None):
-        """Counts (or sums of ``weights``) per (sensor, field), shape (n_sensors, n_fields)."""
-        shape = self.field_first_row.shape
-        sums = np.bincount(pair, weights=weights, minlength=shape[0] * shape[1]).reshape(shape)
-        return sums if weights is not None else sums.astype(np.int64)
-
-    def _add_times(self, s: int, times: np.ndarray):
-        """The next times of sensor ``s``'s components: its first, last and longest gap."""
-        if np.any(times[1:] < times[:-1]) or times[0] < self.last_t[s]:
-            raise ValueError(f"ledger statistics: the times of sensor {self.sensor_names[s]!r} go backwards")
-        if math.isnan(self.first_t[s]):
-            self.first_t[s] = times[0]
-        else:
-            times = np.concatenate([self.last_t[s:s + 1], times])
-        if times.size > 1:
-            gaps = np.diff(times)
-            i = int(np.argmax(gaps))
-            # strictly longer: the first of equal gaps is kept
-            if gaps[i] > self.gap_s[s]:
-                self.gap_s[s], self.gap_from_t[s], self.gap_to_t[s] = gaps[i], times[i], times[i + 1]
-        self.last_t[s] = times[-1]
+        sensor, field, reason = (np.asarray(rows[name].codes, np.int64) for name in ("sensor", "field", "reason"))
+        c = {name: np.asarray(rows[name], dtype) for name, dtype in _ROW_DTYPES.items()}
+        backwards = accumulate_ledger(
+            sensor, field, reason, c["accepted"], c["innovation"], c["innovation_sigma"], c["nis"], c["gate"], c["dof"],
+            c["first_of_reading"], c["t"], self.rows, _NEVER, self.by_reason, self.field_first_row, self.accepted,
+            self.innovation_sum, self.innovation_sq_sum, self.sigma_sum, self.readings_accepted, self.nis_sum,
+            self.dof_sum, self.gate_met, self.gate_sq_sum, self.gate_sigma_sum, self.gate_min, self.first_t,
+            self.last_t, self.gap_s, self.gap_from_t, self.gap_to_t,
+        )
+        if backwards:
+            raise ValueError(f"ledger statistics: the times of sensor {self.sensor_names[backwards - 1]!r} go backwards")
+        self.rows += len(sensor)
 
     def sensor(self, name: str) -> "SensorStats":
         """The statistics of one sensor."""

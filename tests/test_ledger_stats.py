@@ -150,3 +150,17 @@ def test_rows_out_of_time_order_and_other_labels_are_refused():
     other = ledger | {"sensor": Coded(ledger["sensor"].codes, ("a", "b", "c"))}
     with pytest.raises(ValueError, match="sensor labels"):
         LedgerStats(SENSORS, ALL_FIELDS).add(other)
+
+
+def test_the_compiled_pass_equals_its_python_source(monkeypatch):
+    import kalnav_cli.ledger_stats as module
+
+    ledger = random_ledger()
+    bounds = [0, 1000, 1000, 3500, len(ledger["t"])]
+    compiled = in_chunks(ledger, bounds)
+    monkeypatch.setattr(module, "accumulate_ledger", getattr(module.accumulate_ledger, "py_func",
+                                                             module.accumulate_ledger))
+    python = in_chunks(ledger, bounds)
+    for name, value in vars(compiled).items():
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(value, getattr(python, name), err_msg=name)

@@ -2,9 +2,11 @@
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from kalnav_cli.coded import Coded
 from kalnav_cli.errors import OutputError
 from kalnav_cli.io.writers import RunWriter, read_table, write_run, write_table
 
@@ -35,13 +37,31 @@ def test_table_written_and_read_back_equal(tmp_path, fmt):
     assert np.signbit(frame["x"][2]) and np.isnan(frame["x"][1])
 
 
+@pytest.mark.parametrize("fmt", ["parquet", "csv"])
+def test_coded_columns_are_written_as_their_text(tmp_path, fmt):
+    # handed to pyarrow as dictionaries (codes and labels), read back as plain strings
+    text = columns()["sensor"]
+    coded = Coded(np.array([3, 0, 1, 0]), tuple(text))
+    path = tmp_path / f"coded.{fmt}"
+    write_table(path, {"t": columns()["t"], "sensor": coded}, fmt)
+    frame = read_table(path)
+    assert list(frame["sensor"]) == [text[3], text[0], text[1], text[0]]
+    if fmt == "parquet":
+        field = pq.read_schema(path).field("sensor")
+        assert field.type == pa.string()
+        with RunWriter(tmp_path / "run", fmt) as run:
+            run.append("residuals", {"t": columns()["t"], "sensor": coded})
+            out = run.finish({})
+        assert pq.read_table(out / "residuals.parquet").equals(pq.read_table(path))
+
+
 def test_parquet_has_no_pandas_metadata_and_fixed_encoding(tmp_path):
     path = tmp_path / "track.parquet"
     write_table(path, columns(), "parquet")
     schema_metadata = pq.read_schema(path).metadata or {}
     assert b"pandas" not in schema_metadata
     meta = pq.ParquetFile(path).metadata
-    assert meta.row_group(0).column(0).compression == "ZSTD"
+    assert meta.row_group(0).column(0).compression == "LZ4"  # the LZ4_RAW codec (pyarrow names it LZ4)
     chunks = [meta.row_group(0).column(i) for i in range(meta.num_columns)]
     encodings = {chunk.path_in_schema: chunk.encodings for chunk in chunks}
     assert "RLE_DICTIONARY" in encodings["sensor"] and "RLE_DICTIONARY" not in encodings["t"]

@@ -28,13 +28,19 @@ from kalnav_cli.io.tables import file_format
 TABLE_EXTENSIONS = {"parquet": ".parquet", "csv": ".csv"}
 
 #: Fixed Parquet writer options (the encodings are chosen per table, :func:`_encodings`).
+#: LZ4 (Parquet's LZ4_RAW codec; pyarrow's "lz4"), not zstd level 1: the 1-hour bench replay's
+#: three tables took 0.75 s of CPU time to write against 1.15 s (best of 3), for 158 MB against
+#: 152 MB; a replay's writer threads share the machine with its loop. No Arrow schema is stored:
+#: text columns are handed to the writer dictionary-encoded (codes and labels,
+#: :func:`_arrow_column`), and readers are to see them as the strings Parquet's own schema says
+#: they are, not as Arrow dictionaries.
 PARQUET_OPTIONS = {
     "version": "2.6",
-    "compression": "zstd",
-    "compression_level": 1,
+    "compression": "lz4",
     "row_group_size": 1 << 20,
     "data_page_version": "1.0",
     "write_statistics": True,
+    "store_schema": False,
 }
 
 
@@ -296,7 +302,7 @@ def write_table(path, columns: dict, fmt: str):
         Column name -> 1-D numpy array (float, int, bool) or list/array of str, all of one
         length; the dict order is the column order.
     fmt : str
-        ``"parquet"`` (zstd, fixed options, dictionary encoding for text columns, byte stream split
+        ``"parquet"`` (LZ4, fixed options, dictionary encoding for text columns, byte stream split
         for floats: :func:`_encodings`) or
         ``"csv"`` (header row, floats in shortest round-trip form, NaN as ``nan``).
 
@@ -315,11 +321,16 @@ def write_table(path, columns: dict, fmt: str):
 
 def _encodings(schema) -> dict:
     """The Parquet encodings of a table's columns: dictionary encoding for text, byte stream
-    split for floats (their bytes regrouped by significance, which zstd compresses better and
-    faster: measured on the 1-hour bench replay's tables, 177 -> 153 MB and 0.82 -> 0.71 s to
-    write, reading twice as fast)."""
-    return {"use_dictionary": [field.name for field in schema if pa.types.is_string(field.type)],
+    split for floats (their bytes regrouped by significance, which compress better and
+    faster: the 1-hour bench replay's tables with LZ4, 197 -> 158 MB and 0.83 -> 0.73 s of CPU
+    time to write; with zstd, 177 -> 153 MB, 0.82 -> 0.71 s and read twice as fast)."""
+    return {"use_dictionary": [field.name for field in schema if _is_text_or_coded(field.type)],
             "use_byte_stream_split": [field.name for field in schema if pa.types.is_floating(field.type)]}
+
+
+def _is_text_or_coded(kind: pa.DataType) -> bool:
+    """A text column: strings, or strings dictionary-encoded (a Coded column)."""
+    return pa.types.is_string(kind) or (pa.types.is_dictionary(kind) and pa.types.is_string(kind.value_type))
 
 
 def _arrow_table(path, columns: dict) -> pa.Table:
@@ -336,8 +347,11 @@ def _arrow_column(path, name: str, values) -> pa.Array:
     """One output column as a pyarrow array (numbers and bools as they are, text as string)."""
     where = f"{path}: column {name!r}"
     if isinstance(values, Coded):
+        # kept dictionary-encoded: the Parquet writer stores codes and labels as they are (the
+        # 1-hour bench replay's residuals: 0.51-0.67 -> 0.37-0.41 s of CPU time), the CSV writer
+        # writes the labels
         labels = pa.array(list(values.labels), type=pa.string())
-        return pa.DictionaryArray.from_arrays(pa.array(values.codes, type=pa.int32()), labels).cast(pa.string())
+        return pa.DictionaryArray.from_arrays(pa.array(values.codes, type=pa.int32()), labels)
     if isinstance(values, np.ndarray) and values.dtype.kind in "fiub":
         if values.ndim != 1:
             raise OutputError(f"{where}: expected a 1-D array, got shape {values.shape}")

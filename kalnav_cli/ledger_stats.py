@@ -40,14 +40,13 @@ class LedgerStats:
     Parameters
     ----------
     sensor_names, field_names : tuple of str
-        The labels of the ``sensor`` and ``field`` columns' codes.
-    reason_names : tuple of str
-        The labels of the ``reason`` codes (:data:`~kalnav_cli.replay.records.REASON_NAMES`).
+        The labels of the ``sensor`` and ``field`` columns' codes. The ``reason`` codes are
+        those of :mod:`~kalnav_cli.replay.records` (the compiled pass tests them by value).
     """
 
-    def __init__(self, sensor_names, field_names, reason_names=records.REASON_NAMES):
+    def __init__(self, sensor_names, field_names):
         self.sensor_names, self.field_names = tuple(sensor_names), tuple(field_names)
-        self.reason_names = tuple(reason_names)
+        self.reason_names = records.REASON_NAMES
         n_sensors, n_fields = len(self.sensor_names), len(self.field_names)
         pair = (n_sensors, n_fields)
         self.rows = 0
@@ -145,6 +144,7 @@ class SensorStats:
 
     @property
     def readings_accepted(self) -> int:
+        """Accepted readings (one per reading, whatever its number of components)."""
         return int(self._stats.readings_accepted[self._s])
 
     @property
@@ -183,11 +183,9 @@ class SensorStats:
         if not math.isnan(stats.gap_from_t[s]):
             candidates.append((stats.gap_s[s], stats.gap_from_t[s], stats.gap_to_t[s]))
         candidates.append((end - stats.last_t[s], stats.last_t[s], end))
-        best = candidates[0]
-        for candidate in candidates[1:]:
-            if candidate[0] > best[0]:
-                best = candidate
-        return float(best[0]), float(best[1]), float(best[2]), True
+        # max keeps the first of equal gaps
+        gap, gap_from, gap_to = max(candidates, key=lambda candidate: candidate[0])
+        return float(gap), float(gap_from), float(gap_to), True
 
     def _field(self, field: str) -> int:
         return self._stats.field_names.index(field)

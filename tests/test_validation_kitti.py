@@ -121,8 +121,9 @@ def test_max_error_in_the_60_s_outage(folder, drive):
         "from the first fix as well, 2.56 m without the lags): from 89.9 to 100.4 s the OXTS moves the car "
         "27 m sideways (vl down to -2.9 m/s with wu = 0 and no lateral acceleration: its own correction), "
         "which vf and wu cannot follow: the fixes are gated until the failure check trips (errors to 13 m "
-        "until 115 s); without 89.9-115 s it would be 1.26 m: along-track offsets of 2-3 m for 30 s where "
-        "the OXTS is in posmode 4 at 0.7-1 m accuracy"))),
+        "until 115 s); without 89.9-115 s it would be 1.26 m, without 90-190 s 1.04 m: from 125 to 190 s the "
+        "track is 1.5-2.3 m south of the reference whichever way the car heads, where the OXTS is in posmode 4 "
+        "and its positions move 3.6 m away from the integral of its own ve and vn in 130-190 s"))),
 ])
 def test_rms_error_outside_the_outage(folder, drive):
     assert scored(folder, drive)["outside_rms_m"] <= OUTSIDE_RMS_M

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from kalnav_cli.core.ekf import apply_components, predict, predict_work, sequential_update
+from kalnav_cli.core.ekf import apply_components, decorrelate, predict, predict_work, project, sequential_update
 from kalnav_cli.core.state import N_STATES, V, WZ
 from kalnav_cli.models.dispatch import MAX_PARAMS, sensor_parameters
 from kalnav_cli.models.registry import SENSOR_TYPES
@@ -125,6 +125,27 @@ def test_short_form_update_equals_joseph_form_for_optimal_gain():
     np.testing.assert_allclose(P_short, P_joseph, rtol=1e-10, atol=1e-10)
     assert np.array_equal(P_short, P_short.T)
     np.testing.assert_allclose(x, K * 0.7, atol=1e-15)
+
+
+def test_sequential_update_equals_the_loop_s_8_state_steps_bit_for_bit():
+    # sequential_update (the zero-velocity update's) runs the any-size paths, called; the loop's
+    # readings run the 8-state branches of project, decorrelate and apply_components
+    rng = np.random.default_rng(11)
+    A = rng.normal(size=(N_STATES, N_STATES))
+    P = A @ A.T + np.eye(N_STATES)
+    x = rng.normal(size=N_STATES) * 0.3
+    H_rows = rng.normal(size=(3, N_STATES)) * (rng.random((3, N_STATES)) < 0.5)
+    nu, r_vars = np.array([0.7, -0.4, 0.2]), np.array([0.3, 0.5, 0.2])
+    x_any, P_any, nu_any, S_any = x.copy(), P.copy(), nu.copy(), np.empty(3)
+    nis_any = sequential_update(x_any, P_any, H_rows, nu_any, r_vars, 3, np.empty((3, N_STATES)), S_any)
+    x_8, P_8, nu_8, S_8, ph_rows = x.copy(), P.copy(), nu.copy(), np.empty(3), np.empty((3, N_STATES))
+    for i in range(3):
+        project(P_8, H_rows[i], ph_rows[i])
+    nis_8 = decorrelate(H_rows, ph_rows, nu_8, r_vars, S_8, 3)
+    apply_components(x_8, P_8, ph_rows, nu_8, S_8, 3)
+    assert nis_any == nis_8 and np.array_equal(S_any, S_8)
+    assert np.array_equal(x_any, x_8) and np.array_equal(P_any, P_8)
+    assert not np.array_equal(P_8, P)
 
 
 def test_gate_rejects_whole_reading_and_leaves_state_untouched():

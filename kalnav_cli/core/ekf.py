@@ -133,13 +133,8 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
     transition : int
         :data:`TRANSITION_JACOBIAN` or :data:`TRANSITION_SEED`.
     """
-    F, R, Om, memo = work
-    trig = attitude_trig_near(x_lin[PITCH], x_lin[ROLL], x_lin[YAW], memo)
-    fill_system_jacobian(x_lin[V], x_lin[WZ], trig, F)
-    if transition == TRANSITION_SEED:
-        drop_coupling_partials(F)
-    fill_rotation_nav_body(trig, R)
-    fill_euler_rate_matrix(trig, Om)
+    trig = fill_transition(x_lin, work, transition)
+    F, R, Om = work[0], work[1], work[2]
     # P <- Phi P, then the upper triangle of P <- (Phi P) Phi^T (the same pass on the
     # transposed view), mirrored; on the calibration states' rows and columns (after the 8
     # vehicle states) Phi is the identity here
@@ -149,6 +144,35 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
         add_process_noise(P, R, Om, q_body, dt)
     else:
         _propagate_augmented(F, P, dt, R, Om, q_body)
+    return trig
+
+
+@jit
+def propagate_covariance_called(x_lin, P, dt, q_body, work, transition):
+    """:func:`propagate_covariance` through its any-size pass, called, for the 8-state filter too
+    (the same operations in the same order, so the same results): for the linearised filter's
+    prediction (:func:`~kalnav_cli.core.linearised.predict_linearised`), so that the compile
+    carries no third copy of the 8-state pass. Measured: the first-run compile 9-11 s less CPU
+    time (two pairs of runs with empty caches, 85 / 94 s against 74 / 85 s); the linearised
+    filter's loop on the bench log 5-10 % slower (0.36 s against 0.33-0.35 s); its results
+    bit-identical."""
+    trig = fill_transition(x_lin, work, transition)
+    _propagate_augmented(work[0], P, dt, work[1], work[2], q_body)
+    return trig
+
+
+@jit
+def fill_transition(x_lin, work, transition):
+    """F (``transition``: the system Jacobian or the seed's form), ``R_b2n`` and Omega at
+    ``x_lin`` into ``work`` (:func:`predict_work`); returns the
+    :func:`~kalnav_cli.core.rotation.attitude_trig` of ``x_lin`` they were made of."""
+    F, R, Om, memo = work
+    trig = attitude_trig_near(x_lin[PITCH], x_lin[ROLL], x_lin[YAW], memo)
+    fill_system_jacobian(x_lin[V], x_lin[WZ], trig, F)
+    if transition == TRANSITION_SEED:
+        drop_coupling_partials(F)
+    fill_rotation_nav_body(trig, R)
+    fill_euler_rate_matrix(trig, Om)
     return trig
 
 
@@ -384,12 +408,19 @@ def sequential_update(x, P, H_rows, innovations, r_vars, m, ph_rows, S_seq):
     ``H_rows`` (m, n) holds the Jacobian rows at ``x``, ``innovations`` the ``z_i - h_i(x)``
     (overwritten), ``r_vars`` the variances; ``ph_rows`` and ``S_seq`` are work space. Returns
     the joint NIS.
+
+    For the rare updates outside the loop's readings (the zero-velocity update): each step is
+    the any-size path, called, for the 8-state filter too (the same operations in the same
+    order, so the same results: tests/test_engine.py), so that inlined here it adds no copy of
+    the 8-state code. With the 8-state steps inlined, the zero-velocity update took 12-20 s of
+    the first-run compile (90-120 s); without them the compile took 15-22 s less CPU time (two
+    pairs of runs with empty caches; 20 s less wall time in a third).
     """
     for i in range(m):
-        project(P, H_rows[i], ph_rows[i])
-    nis = decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m)
+        _project_augmented(P, H_rows[i], ph_rows[i])
+    nis = _decorrelate_augmented(H_rows, ph_rows, innovations, r_vars, S_seq, m)
     if not math.isnan(nis):
-        apply_components(x, P, ph_rows, innovations, S_seq, m)
+        _apply_augmented(x, P, ph_rows, innovations, S_seq, m)
     return nis
 
 

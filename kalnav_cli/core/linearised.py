@@ -14,7 +14,7 @@ angles on the circle (``a + w wrap(b - a)``).
 import numpy as np
 
 from kalnav_cli.core.angles import wrap_scalar
-from kalnav_cli.core.ekf import propagate_covariance
+from kalnav_cli.core.ekf import propagate_covariance_called
 from kalnav_cli.core.jit import jit
 from kalnav_cli.core.state import N_STATES, PITCH, YAW
 
@@ -100,7 +100,7 @@ def predict_linearised(x, P, t, dt, q_body, work, transition, ref_t, ref_x, lin)
     reference_at(t, ref_t, ref_x, x_ref)
     reference_at(t + dt, ref_t, ref_x, x_next)
     deviation(x, x_ref, dx)
-    propagate_covariance(x_ref, P, dt, q_body, work, transition)
+    propagate_covariance_called(x_ref, P, dt, q_body, work, transition)
     F = work[0]
     # x- = x_ref(t + dt) + (I + F dt) dx
     for i in range(N_STATES):

@@ -4,6 +4,8 @@ While the vehicle is stopped the filter applies ``z = [v, wz] = [0, 0]`` with a 
 gate: a gated zup locks itself out (SPEC 11.4).
 """
 
+import numpy as np
+
 from kalnav_cli.core.ekf import sequential_update
 from kalnav_cli.core.jit import jit_cold
 from kalnav_cli.core.state import V, WZ
@@ -36,4 +38,6 @@ def zero_velocity_update(x, P, var_v, var_wz, H_rows, ph_rows, innovations, r_va
     innovations[1] = -x[WZ]
     r_vars[0] = var_v
     r_vars[1] = var_wz
-    sequential_update(x, P, H_rows, innovations, r_vars, 2, ph_rows, S_seq)
+    # two components, as an int64: with the literal 2 the steps it calls are compiled once more
+    # each, for the type Literal[int](2)
+    sequential_update(x, P, H_rows, innovations, r_vars, np.int64(2), ph_rows, S_seq)

@@ -393,7 +393,9 @@ def replay_events(
         if linearised:
             _reference_now(t_e, ref_t, ref_x, x_ref)
         first_row = row
-        n_valid = 0
+        # an int64 zero, not the literal 0: with a literal, numba also compiles every called
+        # (cold) function that takes the count for the type Literal[int](0), once more each
+        n_valid = np.int64(0)
         for c in range(dim):
             z_c = event_z[e, c]
             if math.isnan(z_c):

@@ -53,12 +53,12 @@ def alteration_options(command):
 
 def note_first_compile(prog: str = "kalnav"):
     """Say on stderr, before a command replays, when the compiled replay loop is not cached yet:
-    the first replay after an install or an upgrade compiles it for this machine (about two
-    minutes; the bench's figure) and caches it."""
+    the first replay after an install or an upgrade compiles it for this machine (75-90 s on
+    the bench machine) and caches it."""
     from kalnav_cli.core.jit import CACHE_DIR
     from kalnav_cli.replay.engine import loop_is_cached
 
     if not loop_is_cached():
-        click.echo(f"{prog}: compiling the replay loop for this machine, once (about 2 minutes; "
+        click.echo(f"{prog}: compiling the replay loop for this machine, once (about 1.5 minutes; "
                    f"cached in {CACHE_DIR})", err=True)
 

@@ -130,9 +130,10 @@ def jit_loop(func):
 def is_cached(function) -> bool:
     """Whether the on-disk cache holds compiled code of ``function`` (decorated here), so that
     its first call loads it instead of compiling: False on the first run after an install or an
-    upgrade (the cache folder is named after the sources), when the loop takes about two minutes
-    to compile. Reads the index file numba's cache keeps for the function (an internal of
-    numba's caching: where that is not there, and under ``NUMBA_DISABLE_JIT``, True)."""
+    upgrade (the cache folder is named after the sources), when the loop takes 75-90 s to
+    compile on the bench machine. Reads the index file numba's cache keeps for the function (an
+    internal of numba's caching: where that is not there, and under ``NUMBA_DISABLE_JIT``,
+    True)."""
     try:
         index_path = function._cache._cache_file._index_path
     except AttributeError:

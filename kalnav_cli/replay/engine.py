@@ -685,7 +685,7 @@ def _reference_arrays(reference):
     """The loop's reference arrays: none (no rows) for the extended filter, else the track as
     contiguous floats of its own, checked for shape and order (ValueError). A copy: a read-only
     array (a table's column read zero-copy) would be another signature of the loop, compiled
-    again from scratch (about two minutes) and cached beside the first."""
+    again from scratch (75-90 s) and cached beside the first."""
     if reference is None:
         return np.zeros(0), np.zeros((0, N_STATES))
     ref_t = np.array(reference[0], dtype=float, order="C")

@@ -134,9 +134,9 @@ def test_rms_error_outside_the_outage(folder, drive):
     "0027",  # measured 0.973 (0.944 without the lags, 0.820 before process_noise.rate_gap_s)
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
         "measured 0.757 (0.773 with five gated fixes in a row to trip the failure check, 0.686 without "
-        "the lags): the OXTS's 27 m sideways move at 90-100 s and the 15 s after it, and along-track "
-        "offsets of 1.5-3 m (120-190, 300-350, 430-470 s) against a position sigma of 0.5-0.8 m where "
-        "the OXTS is in posmode 4 (0.5-1 m accuracy) and its position moves along track apart from vf "
+        "the lags): the OXTS's 27 m sideways move at 90-100 s and the 15 s after it, and offsets of "
+        "1.5-3 m (120-190 s: to the south whichever way the car heads; 300-350, 430-470 s) against a "
+        "position sigma of 0.5-0.8 m where the OXTS is in posmode 4 (0.5-1 m accuracy) and its position moves along track apart from vf "
         "(0.21 m RMS in 1 s, against 0.07-0.08 m on 0033 and 0027)"))),
 ])
 def test_coverage_of_the_95_percent_ellipse(folder, drive):

@@ -143,7 +143,7 @@ def propagate_covariance(x_lin, P, dt, q_body, work, transition):
         _phi_p_phi_t(F, P, dt, N_STATES)
         add_process_noise(P, R, Om, q_body, dt)
     else:
-        _propagate_augmented(F, P, dt, R, Om, q_body)
+        _propagate_any_size(F, P, dt, R, Om, q_body)
     return trig
 
 
@@ -157,7 +157,7 @@ def propagate_covariance_called(x_lin, P, dt, q_body, work, transition):
     filter's loop on the bench log 5-10 % slower (0.36 s against 0.33-0.35 s); its results
     bit-identical."""
     trig = fill_transition(x_lin, work, transition)
-    _propagate_augmented(work[0], P, dt, work[1], work[2], q_body)
+    _propagate_any_size(work[0], P, dt, work[1], work[2], q_body)
     return trig
 
 
@@ -177,9 +177,10 @@ def fill_transition(x_lin, work, transition):
 
 
 @jit_cold
-def _propagate_augmented(F, P, dt, R, Om, q_body):
-    """:func:`propagate_covariance`'s pass for a P with calibration states (any size): called,
-    not inlined, so that the 8-state filter's loop does not carry this copy of the code."""
+def _propagate_any_size(F, P, dt, R, Om, q_body):
+    """:func:`propagate_covariance`'s pass for a P of any size: called, not inlined, so that the
+    8-state filter's loop does not carry this copy of the code. The filter with calibration
+    states runs it, and so does the linearised prediction (:func:`propagate_covariance_called`)."""
     _phi_p_phi_t(F, P, dt, P.shape[0])
     add_process_noise(P, R, Om, q_body, dt)
 
@@ -207,12 +208,12 @@ def project(P, H, ph):
     """
     if P.shape[0] == N_STATES and P.shape[1] == N_STATES:
         return _project(P, H, ph, N_STATES)  # constant shapes: loops unrolled (module docstring)
-    return _project_augmented(P, H, ph)
+    return _project_any_size(P, H, ph)
 
 
 @jit_cold
-def _project_augmented(P, H, ph):
-    """:func:`project` of any size, called, not inlined (:func:`_propagate_augmented`)."""
+def _project_any_size(P, H, ph):
+    """:func:`project` of any size, called, not inlined (:func:`_propagate_any_size`)."""
     return _project(P, H, ph, P.shape[0])
 
 
@@ -270,12 +271,12 @@ def decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m):
     """
     if H_rows.shape[1] == N_STATES and ph_rows.shape[1] == N_STATES:
         return _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, N_STATES)  # constant shapes
-    return _decorrelate_augmented(H_rows, ph_rows, innovations, r_vars, S_seq, m)
+    return _decorrelate_any_size(H_rows, ph_rows, innovations, r_vars, S_seq, m)
 
 
 @jit_cold
-def _decorrelate_augmented(H_rows, ph_rows, innovations, r_vars, S_seq, m):
-    """:func:`decorrelate` of any size, called, not inlined (:func:`_propagate_augmented`)."""
+def _decorrelate_any_size(H_rows, ph_rows, innovations, r_vars, S_seq, m):
+    """:func:`decorrelate` of any size, called, not inlined (:func:`_propagate_any_size`)."""
     return _decorrelate(H_rows, ph_rows, innovations, r_vars, S_seq, m, H_rows.shape[1])
 
 
@@ -329,12 +330,12 @@ def apply_components(x, P, ph_rows, innovations, S_seq, m):
     if x.shape[0] == N_STATES and P.shape[1] == N_STATES and ph_rows.shape[1] == N_STATES:
         _apply_components(x, P, ph_rows, innovations, S_seq, m, N_STATES)  # constant shapes
     else:
-        _apply_augmented(x, P, ph_rows, innovations, S_seq, m)
+        _apply_any_size(x, P, ph_rows, innovations, S_seq, m)
 
 
 @jit_cold
-def _apply_augmented(x, P, ph_rows, innovations, S_seq, m):
-    """:func:`apply_components` of any size, called, not inlined (:func:`_propagate_augmented`)."""
+def _apply_any_size(x, P, ph_rows, innovations, S_seq, m):
+    """:func:`apply_components` of any size, called, not inlined (:func:`_propagate_any_size`)."""
     _apply_components(x, P, ph_rows, innovations, S_seq, m, x.shape[0])
 
 
@@ -417,10 +418,10 @@ def sequential_update(x, P, H_rows, innovations, r_vars, m, ph_rows, S_seq):
     pairs of runs with empty caches; 20 s less wall time in a third).
     """
     for i in range(m):
-        _project_augmented(P, H_rows[i], ph_rows[i])
-    nis = _decorrelate_augmented(H_rows, ph_rows, innovations, r_vars, S_seq, m)
+        _project_any_size(P, H_rows[i], ph_rows[i])
+    nis = _decorrelate_any_size(H_rows, ph_rows, innovations, r_vars, S_seq, m)
     if not math.isnan(nis):
-        _apply_augmented(x, P, ph_rows, innovations, S_seq, m)
+        _apply_any_size(x, P, ph_rows, innovations, S_seq, m)
     return nis
 
 

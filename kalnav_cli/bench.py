@@ -8,6 +8,10 @@ with the built-in config reduced to those sensors and a 100 Hz predict step. Mea
 * the whole ``kalnav replay`` (Parquet in, every output written) in a child process, as a user
   runs it: wall time (the interpreter's start-up and exit included) and peak memory, for
   Parquet and for CSV output;
+* where the loop's time goes: the filter's arithmetic alone (:mod:`kalnav_cli.replay.arithmetic`:
+  the loop's prediction and update functions over the same events, no ledger, output rows or
+  checks), and its predictions alone and its updates alone, beside the C loop's own split (its
+  kind mask);
 * the first-run compile time (a child process with an empty numba cache);
 * when the reference C loop of ``shared/bench`` is found, its events/s measured alongside (a
   few passes before the loop's first pass and after each, so that both meet the same spells of
@@ -34,6 +38,7 @@ from kalnav_cli.config import load_config
 from kalnav_cli.io.writers import write_table
 from kalnav_cli.pipeline import prepare_replay
 from kalnav_cli.replay import records
+from kalnav_cli.replay.arithmetic import PREDICTIONS, UPDATES, WHOLE, run_arithmetic
 from kalnav_cli.replay.engine import run_filter
 from kalnav_cli.sim import SCENARIOS, simulate
 
@@ -127,6 +132,42 @@ def time_loop(log_path, config_path, passes: int = 3, between=None):
     best = min(seconds)
     return {"events": events, "scalar_updates": updates, "loop_s": best,
             "events_per_s": events / best, "updates_per_s": updates / best, "pass_s": seconds}
+
+
+def time_arithmetic(log_path, config_path, passes: int = 3):
+    """Best times (s) of the filter arithmetic alone over the loop's workload
+    (:func:`~kalnav_cli.replay.arithmetic.run_arithmetic`): ``whole_s``, ``predictions_s`` and
+    ``updates_s`` (the parts' passes taken in turn, so that they meet the same spells of load;
+    a first pass of each, compiling or loading the cache, not counted), and ``spans``, the
+    number of spans the whole filter predicted."""
+    arguments = prepare_replay([log_path], load_config(config_path)).loop_arguments
+    parts = {"whole_s": WHOLE, "predictions_s": PREDICTIONS, "updates_s": UPDATES}
+    spans = run_arithmetic(arguments, WHOLE)[2]
+    for part in parts.values():
+        run_arithmetic(arguments, part)
+    seconds = {name: [] for name in parts}
+    for _ in range(passes):
+        for name, part in parts.items():
+            start = time.perf_counter()
+            run_arithmetic(arguments, part)
+            seconds[name].append(time.perf_counter() - start)
+    return {name: min(values) for name, values in seconds.items()} | {"spans": spans}
+
+
+def reference_c_parts(work_dir: Path, passes: int = 15):
+    """Best times (s) of the reference C loop's predictions alone and updates alone
+    (``predictions_s``, ``updates_s``: its kind masks 1 and 30, ``shared/bench/ekf.c``), run
+    from what ``run-reference.sh`` built in ``work_dir/reference``; None when that is not there."""
+    reference = work_dir / "reference"
+    binary, data = reference / "ekf_c", reference / "data"
+    if not (binary.is_file() and data.is_dir()):
+        return None
+    best = {}
+    for name, mask in (("predictions_s", 1), ("updates_s", 30)):
+        done = subprocess.run([str(binary), str(data), str(passes), "-", str(mask)], check=True, capture_output=True,
+                              text=True)
+        best[name] = min(json.loads(done.stdout.strip().splitlines()[-1])["loop_s"])
+    return best
 
 
 def whole_replay(log_path, config_path, out_dir, fmt: str):
@@ -232,6 +273,7 @@ def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
     report(f"workload: {hours:g} h, {loop['events']} measurement events, {loop['scalar_updates']} scalar updates")
     report(f"loop: {loop['loop_s']:.3f} s, {loop['events_per_s'] / 1e6:.2f} M events/s, "
            f"{loop['updates_per_s'] / 1e6:.2f} M updates/s (best of {passes})")
+    figures["arithmetic"] = arithmetic = time_arithmetic(log_path, config_path, passes)
     for fmt in ("parquet", "csv"):
         figures[f"replay_{fmt}"] = whole = whole_replay(log_path, config_path, work_dir / f"out_{fmt}", fmt)
         report(f"whole replay ({fmt} out): {whole['wall_s']:.2f} s wall, {whole['peak_mib']:.0f} MiB peak")
@@ -253,4 +295,25 @@ def run_bench(work_dir, hours=1.0, passes=3, reference_dir=None, report=print):
         if paired:
             report(f"pass by pass, against the C passes just before and after each: {np.median(paired):.1f}x "
                    f"slower (median; {min(paired):.1f}-{max(paired):.1f}x)")
+    c_parts = reference_c_parts(work_dir) if reference is not None else None
+    if c_parts is not None:
+        figures["reference_c_parts"] = c_parts
+    report(_time_account(loop, arithmetic, reference, c_parts))
     return figures
+
+
+def _time_account(loop, arithmetic, reference, c_parts):
+    """The report's line on where the loop's time goes (:func:`time_arithmetic`), with the C
+    loop's figures beside when it was timed (the arithmetic's ratio to it per measurement event)."""
+    whole_s = arithmetic["whole_s"]
+    whole, spans, updates = f"{whole_s:.3f} s", f"{arithmetic['spans']} spans", ""
+    if reference is not None:  # per measurement event: the C loop's workload is one hour whatever --hours
+        ratio = (whole_s / loop["events"]) / (min(reference["loop_s"]) / reference["n_update"])
+        whole += f", {ratio:.1f}x the C loop's best pass"
+    if c_parts is not None:  # timed only beside the reference's line
+        spans += f"; C {c_parts['predictions_s']:.3f} s over the {reference['n_predict']} ticks of its 1-hour workload"
+        updates = f" (C {c_parts['updates_s']:.3f} s)"
+    return (f"where the loop's time goes: the filter's arithmetic alone (the loop's prediction and update "
+            f"functions over the same events, no ledger, output rows or checks) {whole}; its predictions alone "
+            f"{arithmetic['predictions_s']:.3f} s ({spans}), its updates alone {arithmetic['updates_s']:.3f} s"
+            f"{updates}; the loop's bookkeeping the other {loop['loop_s'] - whole_s:.3f} s of its best pass")

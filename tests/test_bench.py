@@ -83,6 +83,54 @@ def test_the_loop_passes_are_bracketed_by_the_reference_runs(tmp_path):
 
 
 
+def test_the_arithmetic_is_timed_whole_and_in_its_parts(tmp_path):
+    from kalnav_cli.bench import time_arithmetic
+    from kalnav_cli.pipeline import prepare_replay
+
+    log_path, config_path = build_workload(tmp_path, hours=0.01)
+    figures = time_arithmetic(log_path, config_path, passes=2)
+    assert set(figures) == {"whole_s", "predictions_s", "updates_s", "spans"}
+    assert all(figures[name] > 0 for name in ("whole_s", "predictions_s", "updates_s"))
+    event_t = prepare_replay([log_path], load_config(config_path)).loop_arguments[0]
+    assert figures["spans"] == np.unique(event_t).size - 1
+
+
+def test_the_c_loop_s_split_runs_its_kind_masks(tmp_path):
+    from kalnav_cli.bench import reference_c_parts
+
+    assert reference_c_parts(tmp_path) is None  # nothing built
+    reference = tmp_path / "reference"
+    (reference / "data").mkdir(parents=True)
+    binary = reference / "ekf_c"
+    # a stand-in for the built C loop: DATA_DIR REPS OUT KIND_MASK; its passes tell the mask
+    binary.write_text('#!/bin/sh\necho "$1 $2 $3 $4" >> "$(dirname "$0")/calls"\n'
+                      'echo "{\\"loop_s\\": [0.0$4, 0.00$4, 0.0$4]}"\n')
+    binary.chmod(0o755)
+    parts = reference_c_parts(tmp_path, passes=3)
+    assert parts == {"predictions_s": 0.001, "updates_s": 0.0030}
+    data = reference / "data"
+    assert (reference / "calls").read_text().splitlines() == [f"{data} 3 - 1", f"{data} 3 - 30"]
+
+
+def test_the_time_account_splits_the_loop_s_best_pass():
+    from kalnav_cli.bench import _time_account
+
+    loop = {"loop_s": 0.167, "events": 615_600}
+    arithmetic = {"whole_s": 0.103, "predictions_s": 0.052, "updates_s": 0.029, "spans": 432000}
+    reference = {"loop_s": [0.07, 0.064], "n_predict": 360000, "n_update": 615_600}
+    c_parts = {"predictions_s": 0.028, "updates_s": 0.031}
+    line = _time_account(loop, arithmetic, reference, c_parts)
+    assert "alone (the loop's prediction and update functions over the same events, no ledger, output rows or " \
+           "checks) 0.103 s, 1.6x the C loop's best pass;" in line
+    assert "predictions alone 0.052 s (432000 spans; C 0.028 s over the 360000 ticks of its 1-hour workload)" in line
+    assert "updates alone 0.029 s (C 0.031 s); the loop's bookkeeping the other 0.064 s of its best pass" in line
+    # a 10-hour log: the ratio per measurement event, against the C loop's one hour
+    ten = _time_account({"loop_s": 1.67, "events": 6_156_000}, arithmetic | {"whole_s": 1.03}, reference, c_parts)
+    assert "checks) 1.030 s, 1.6x the C loop's best pass;" in ten
+    alone = _time_account(loop, arithmetic, None, None)
+    assert "checks) 0.103 s; its predictions alone 0.052 s (432000 spans), its updates alone 0.029 s; the" in alone
+
+
 def test_whole_replay_runs_the_command_in_a_child_and_reports_its_peak(tmp_path):
     from kalnav_cli.bench import whole_replay
     from kalnav_cli.pipeline import replay

@@ -588,7 +588,7 @@ def run_filter(
     reset_variance = np.diag(P0).astype(float) if reset_variance is None else np.asarray(reset_variance, float)
     control = options[CONTROL_TAU_S] > 0.0
     n_states = len(x0)
-    sensor_aug, blocks = _augmentation_arrays(augmentation, n_sensors, n_states, reference)
+    sensor_aug, blocks = augmentation_arrays(augmentation, n_sensors, n_states, reference)
     gathered = _Gatherer() if sink is None else None
     sink = gathered if sink is None else sink
     x = np.array(x0, dtype=float)
@@ -664,7 +664,7 @@ def loop_scratch(n_states=N_STATES):
             np.empty(MAX_FIELDS), np.empty(MAX_FIELDS), np.empty(N_STATES))
 
 
-def _augmentation_arrays(augmentation, n_sensors, n_states, reference):
+def augmentation_arrays(augmentation, n_sensors, n_states, reference):
     """The loop's calibration-state arrays ``(sensor_aug, blocks)``: none for ``None``; checked
     against the state size and the filter mode (ValueError)."""
     if augmentation is None:

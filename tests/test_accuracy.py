@@ -1,8 +1,9 @@
 """Accuracy against ground truth on the committed sample logs.
 
 Asserted: where GPS is present (outside outages) the horizontal RMS error is below 1.5x the GPS
-sigma. Reported (printed, not asserted): the error through the GPS outage, and dead reckoning
-with GPS dropped, as % of the distance travelled.
+sigma; through a GPS outage, and dead reckoning with GPS dropped, the error as % of the distance
+travelled is below a bound about twice the measured figure (README: Sample logs and validation),
+so that a regression of the dead reckoning fails. The figures are printed too.
 """
 
 import json
@@ -17,6 +18,11 @@ from kalnav_cli.truth import horizontal_error, state_errors
 
 SAMPLE_LOGS = Path(__file__).resolve().parent.parent / "sample_logs"
 GPS_SIGMA_M = 1.5
+#: Bounds on the error as % of the distance travelled: in a GPS outage (its max; measured on
+#: hilly's 2-minute outage 0.38 %), and dead reckoning with GPS dropped (final and max error;
+#: measured urban 0.10 % and 0.15 %, hilly 0.27 % and 0.27 %).
+OUTAGE_MAX_PERCENT = 0.8
+DEAD_RECKONING_PERCENT = 0.5
 
 
 def load(name):
@@ -53,11 +59,12 @@ def test_horizontal_rms_with_gps_below_one_and_a_half_gps_sigma(name):
         dist = distance_between(truth, t0, t1)
         print(f"{name}: GPS outage {t0:.0f}-{t1:.0f} s: max error {err[inside].max():.2f} m over {dist:.0f} m "
               f"({100 * err[inside].max() / dist:.2f}% of distance)")
+        assert 100 * err[inside].max() / dist < OUTAGE_MAX_PERCENT
     assert rms < 1.5 * GPS_SIGMA_M
 
 
 @pytest.mark.parametrize("name", ["urban", "hilly"])
-def test_dead_reckoning_without_gps_is_reported(name):
+def test_dead_reckoning_without_gps_stays_within_half_a_percent_of_the_distance(name):
     log, truth, _ = load(name)
     result = replay([log], overrides=["sensors.gps.enabled=false", "sensors.survey.enabled=false"])
     err = horizontal_error(state_errors(result.tables["states"], truth))
@@ -67,3 +74,4 @@ def test_dead_reckoning_without_gps_is_reported(name):
     assert result.summary["sensors"]["gps"]["accepted"] == 0
     assert result.summary["sensors"]["gps"]["rejected"] == {"disabled": 3 * result.summary["sensors"]["gps"]["rows"]}
     assert np.isfinite(err).all()
+    assert 100 * err[-1] / dist < DEAD_RECKONING_PERCENT and 100 * err.max() / dist < DEAD_RECKONING_PERCENT

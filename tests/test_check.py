@@ -155,8 +155,12 @@ def test_update_rewrites_the_baseline_and_a_following_check_passes(drive, tmp_pa
     golden, _ = read_baseline(baseline)
     assert golden["files"]["states.parquet"] == file_sha256(drive / "perturbed" / "states.parquet")
     assert golden["accuracy"] is None
-    kalnav("check", drive / "perturbed", "--baseline", baseline)
-    kalnav("check", drive / "run", "--baseline", baseline, code=1)
+    passed = kalnav("check", drive / "perturbed", "--baseline", baseline)
+    assert "pass (every output file is byte-identical to the baseline's)" in passed.stdout
+    assert "REGRESSION" not in passed.stdout
+    # the run the old baseline was made of is now the one that differs
+    failed = kalnav("check", drive / "run", "--baseline", baseline, code=1)
+    assert "not byte-identical: " in failed.stdout and "kalnav check: REGRESSION" in failed.stdout
 
 
 def test_a_baseline_is_small_and_holds_hashes_summary_and_decimated_states(drive):

@@ -425,7 +425,10 @@ def test_bad_input_is_refused_with_a_message_naming_the_place(in_tmp, files, arg
 def test_sort_replays_a_log_whose_time_goes_backwards(in_tmp):
     back = "t,sensor,v\n0.0,encoder,1.0\n0.2,encoder,1.2\n0.1,encoder,1.1\n0.3,encoder,1.3\n"
     write_files(in_tmp, {"back.csv": back})
-    invoke(["replay", "back.csv", "--out", "refused"], code=1)
+    refused = invoke(["replay", "back.csv", "--out", "refused"], code=1)
+    assert refused.stderr.startswith("kalnav: error: back.csv") and refused.stderr.endswith(
+        ": time goes backwards (0.1 after 0.2); use --sort to sort\n")
+    assert not (in_tmp / "refused").exists()
     result = invoke(["replay", "back.csv", "--out", "out", "--sort"])
     run = load_run(in_tmp / "out")
     assert run["summary"]["sorted_rows_moved"] == 2

@@ -144,8 +144,9 @@ def test_range_descriptions_and_bounds():
 
 
 def test_toml_text_helpers():
-    assert doctest.testmod(toml_text).failed == 0
-    assert doctest.testmod(config_package).failed == 0
+    for module in (toml_text, config_package):
+        tried = doctest.testmod(module)
+        assert tried.failed == 0 and tried.attempted >= 2, module.__name__  # the examples are there and hold
     assert toml_text.toml_string('a"b\\c\n\x01\x7f') == '"a\\"b\\\\c\\n\\u0001\\u007F"'
     assert toml_text.toml_value([0.1, True, "x"]) == '[0.1, true, "x"]'
 
@@ -207,7 +208,14 @@ def test_to_toml_is_deterministic_with_fixed_key_order(tmp_path):
                 '[sensors.b]\nscale_factor = 0.02\ntype = "encoder"\n'
                 '[sensors.a]\ntype = "encoder"\n[vehicle]\nwheelbase_m = 3.1\n')
     cfg = load_config(write(tmp_path, shuffled))
-    assert cfg.to_toml() == cfg.to_toml() == load_config(write(tmp_path, shuffled, "d.toml")).to_toml()
+    # the same settings with every table and key in another order write the same text
+    ordered = ('[vehicle]\nwheelbase_m = 3.1\n[sensors.a]\ntype = "encoder"\n'
+               '[sensors.b]\ntype = "encoder"\nscale_factor = 0.02\n'
+               '[inputs.zz]\nmatch = "z*"\ntime_column = "t"\ncolumns = {"a.v" = "va", "b.v" = "vb"}\n'
+               'scale = {"b.v" = 2}\n')
+    text = cfg.to_toml()
+    assert text == load_config(write(tmp_path, ordered, "d.toml")).to_toml()
+    assert text.index("[sensors.a]") < text.index("[sensors.b]") < text.index("[inputs.zz]")
     data = cfg.to_dict()
     assert list(data) == ["filter", "process_noise", "vehicle", "sensors", "inputs", "health", "nav_frame"]
     assert list(data["filter"]) == ["model", "predict_step_s", "output_rate_hz", "init", "control_tau_s",
@@ -386,3 +394,21 @@ def test_unreadable_and_invalid_files(tmp_path):
     binary = tmp_path / "b.toml"
     binary.write_bytes(b"x = 1\n\xff")
     assert config_error(binary) == f"{binary}: invalid TOML: not UTF-8 text (byte 6)"
+
+
+def test_the_example_configs_load_with_their_mappings_and_geometry():
+    """configs/examples/*.toml load without the recorded logs they map (the validation tests,
+    which replay them, skip when ../shared/datasets is absent; these do not)."""
+    examples = Path(__file__).resolve().parents[1] / "configs" / "examples"
+    assert sorted(path.name for path in examples.glob("*.toml")) == ["comma2k19.toml", "kitti.toml",
+                                                                     "victoria_park.toml"]
+    vp = load_config(examples / "victoria_park.toml")
+    assert vp.vehicle.wheelbase_m == 2.83
+    assert sorted(vp.sensors) == ["encoder", "gps", "steering"]
+    assert vp.inputs["gps"].columns == {"gps.x": "x_east_m", "gps.y": "y_north_m"}  # horizontal only
+    assert vp.inputs["dr"].time_scale == 0.001
+    kitti = load_config(examples / "kitti.toml")
+    assert kitti.inputs["oxts"].columns["encoder.v"] == "vf_mps"
+    assert kitti.sensors["gps"].params["coordinates"] == "geodetic"
+    comma = load_config(examples / "comma2k19.toml")
+    assert sorted(comma.sensors) == ["encoder", "gps", "gyro"] and sorted(comma.inputs) == ["can", "imu", "ublox"]

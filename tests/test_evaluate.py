@@ -160,7 +160,7 @@ def test_window_scores_only_its_interval(drive, track, truth):
 
 @pytest.mark.parametrize("kind", ["enu", "utm"])
 def test_a_lat_lon_reference_scores_as_the_metres_one(drive, truth, tmp_path, kind):
-    frames = pytest.importorskip("kalnav_cli.geodesy.frames")
+    from kalnav_cli.geodesy import frames
     frame = frames.NavFrame.at(kind, -33.9, 151.2, 40.0)  # Sydney: the southern hemisphere
     run = tmp_path / "run"
     shutil.copytree(drive / "run", run)

@@ -1,5 +1,6 @@
 """Health verdict: each check fires on a ledger built to trip it, and a clean run stays quiet."""
 
+import json
 import math
 
 import numpy as np
@@ -333,6 +334,7 @@ def test_replay_strict_exits_1_on_fail_after_writing_the_outputs(clean_log, tmp_
     runner = CliRunner()
     ok = runner.invoke(cli, ["replay", str(clean_log), "--out", str(tmp_path / "ok"), "--strict", "-q"])
     assert ok.exit_code == 0 and ok.stderr == ""
+    assert json.loads((tmp_path / "ok" / "summary.json").read_text())["health"]["overall"] != "fail"
     bad = runner.invoke(cli, ["replay", str(clean_log), "--out", str(tmp_path / "bad"), "--strict", "-q",
                               "--set", "sensors.gps.sigma_m=[0.05,0.05,0.1]"])
     assert bad.exit_code == 1
@@ -341,4 +343,7 @@ def test_replay_strict_exits_1_on_fail_after_writing_the_outputs(clean_log, tmp_
     assert (tmp_path / "bad" / "summary.json").is_file() and (tmp_path / "bad" / "states.parquet").is_file()
     lenient = runner.invoke(cli, ["replay", str(clean_log), "--out", str(tmp_path / "lenient"), "-q",
                                   "--set", "sensors.gps.sigma_m=[0.05,0.05,0.1]"])
-    assert lenient.exit_code == 0
+    # the same verdict without --strict: written, and not an error
+    assert lenient.exit_code == 0 and "error" not in lenient.stderr
+    assert json.loads((tmp_path / "lenient" / "summary.json").read_text())["health"]["overall"] == "fail"
+    assert (tmp_path / "lenient" / "states.parquet").is_file()

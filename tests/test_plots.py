@@ -354,10 +354,14 @@ def test_missing_run_dir_exits_1_naming_it(tmp_path):
     assert f"kalnav: error: {tmp_path / 'nowhere'}: no such run folder" in result.output
 
 
-def test_bad_format_is_a_usage_error(run_dir):
-    result = invoke("plot", run_dir, "--format", "jpg")
+def test_bad_format_is_a_usage_error(run_dir, tmp_path):
+    out = tmp_path / "plots"
+    result = invoke("plot", run_dir, "--format", "jpg", "--out", out)
     assert result.exit_code == 2 and "'jpg' is not one of 'png', 'svg', 'pdf'" in result.output
-    assert invoke("plot", run_dir, "--ellipse-probability", "1.5").exit_code == 2
+    result = invoke("plot", run_dir, "--ellipse-probability", "1.5", "--out", out)
+    assert result.exit_code == 2
+    assert "Invalid value for '--ellipse-probability': 1.5 is not in the range 0.0<x<1.0." in result.output
+    assert not out.exists()  # refused before anything is drawn
 
 
 def test_existing_plot_folder_and_run_folder_are_refused_before_drawing(plotted, run_dir):

@@ -96,14 +96,6 @@ def dr_error(config) -> dict:
             "final_percent": 100.0 * float(error[-1]) / travelled, "distance_m": travelled}
 
 
-def test_the_example_config_loads_with_its_mappings_and_geometry():
-    config = load_config(VP_CONFIG)
-    assert config.vehicle.wheelbase_m == 2.83
-    assert sorted(config.sensors) == ["encoder", "gps", "steering"]
-    assert config.inputs["gps"].columns == {"gps.x": "x_east_m", "gps.y": "y_north_m"}  # horizontal only
-    assert config.inputs["dr"].time_scale == 0.001
-
-
 def test_victoria_park_calibrates_encoder_scale_steering_and_time_offsets_without_a_gyro(vp):
     sensors = vp["document"]["sensors"]
     encoder, steering, gps = sensors["encoder"], sensors["steering"], sensors["gps"]

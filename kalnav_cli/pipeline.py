@@ -14,6 +14,7 @@ import math
 import platform
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from kalnav_cli.core.process_noise import body_noise_density, yaw_acceleration_d
 from kalnav_cli.coded import Coded
 from kalnav_cli.coded import concatenate as coded_concatenate
 from kalnav_cli.core.state import STATE_NAMES, X, Z, covariance_column, covariance_pairs
-from kalnav_cli.errors import ConfigError, KalnavError
+from kalnav_cli.errors import ConfigError, KalnavError, LogFormatError
 from kalnav_cli.geodesy import NavFrame
 from kalnav_cli.georef import geodetic_state_columns, logged_fields, quality_fields, to_nav_frame
 from kalnav_cli.gps_quality import apply_quality
@@ -38,9 +39,9 @@ from kalnav_cli.io.writers import RunWriter, write_run
 from kalnav_cli.ledger_stats import LedgerStats
 from kalnav_cli.models.dispatch import MAX_PARAMS, MODEL_MODULES, filter_readings, sensor_parameters
 from kalnav_cli.models.registry import ALL_FIELDS, MAX_FIELDS, SENSOR_TYPES
-from kalnav_cli.reference import linearisation
+from kalnav_cli.reference import DEAD_RECKONED, linearisation
 from kalnav_cli.replay import records
-from kalnav_cli.replay.engine import LEDGER_COLUMNS, ledger_rows, n_covariance, run_filter
+from kalnav_cli.replay.engine import LEDGER_COLUMNS, MAX_CHUNK_OUTPUT_ROWS, ledger_rows, n_covariance, run_filter
 from kalnav_cli.replay.events import event_order, sensor_ranks
 from kalnav_cli.replay.policy import loop_options, sensor_policy
 from kalnav_cli.summary import build_summary, summary_markdown
@@ -310,6 +311,9 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
     # the events in replay order, converted in place; the file-order readings are not kept (a
     # long log's readings are held once)
     event_t, event_sensor, event_skip = log.t[order], sensor_index[order], skip[order].astype(np.int64)
+    step = config.filter.predict_step_s
+    output_step = step if config.filter.output_rate_hz == 0 else 1.0 / config.filter.output_rate_hz
+    check_gaps(event_t, order, log, output_step)
     event_z = log.values[order]
     log = dataclasses.replace(log, values=None)
     event_sigma = log.sigmas[order]
@@ -322,8 +326,6 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
                             event_sigma, event_skip == 0, sensors, config.process_noise.a_max_mps2,
                             config.filter.initial.course_baseline_m)
     event_skip[init.used] = records.INITIALISATION
-    step = config.filter.predict_step_s
-    output_step = step if config.filter.output_rate_hz == 0 else 1.0 / config.filter.output_rate_hz
     zupt, failure = config.filter.zupt, config.filter.failure
     options = loop_options(dataclasses.asdict(zupt) if zupt.enabled else None,
                            dataclasses.asdict(failure) if failure.enabled else None,
@@ -425,11 +427,54 @@ def replay_to_folder(log_paths, out_dir, config=None, overrides=(), sort=False, 
     if not isinstance(config, Config):
         config = load_config(config, overrides)
     prepared = prepare_replay(log_paths, config, sort=sort, alterations=alterations)
-    with RunWriter(out_dir, fmt, force, input_paths=log_paths) as run:
+    with RunWriter(out_dir, fmt, force, input_paths=replay_inputs(log_paths, config)) as run:
         summary, manifest = _run(prepared, config, command_line, progress,
                                  run.append)
         run.finish(_documents(summary, manifest))
     return RunResult({}, summary, manifest, config)
+
+
+def check_gaps(event_t, order, log, output_step_s):
+    """Refuse a gap between two consecutive readings (in replay order) that needs more state
+    output rows than one compiled call records (:data:`~kalnav_cli.replay.engine.MAX_CHUNK_OUTPUT_ROWS`):
+    a time column in another unit than the config says, a jump in a logger's clock or a time
+    offset far too large. LogFormatError naming both readings' files and rows."""
+    i = _largest_gap(event_t)
+    if i < 0 or (event_t[i + 1] - event_t[i]) / output_step_s <= MAX_CHUNK_OUTPUT_ROWS:
+        return
+    a, b = order[i], order[i + 1]
+    gap = event_t[i + 1] - event_t[i]
+    raise LogFormatError(
+        f"{log.files[log.file_index[a]].path} row {log.row_index[a] + 1} (t = {event_t[i]:.6g} s) and "
+        f"{log.files[log.file_index[b]].path} row {log.row_index[b] + 1} (t = {event_t[i + 1]:.6g} s), "
+        f"consecutive readings, are {gap:.6g} s apart: {gap / output_step_s:.3g} state rows at the output step of "
+        f"{output_step_s:g} s (at most {MAX_CHUNK_OUTPUT_ROWS:,} in a gap); check the time column's unit "
+        f"(time_scale), the time offsets, or set a lower filter.output_rate_hz"
+    )
+
+
+def _largest_gap(t, block=1 << 20) -> int:
+    """Index i of the largest ``t[i + 1] - t[i]`` (-1 for fewer than two times), over blocks of
+    ``block`` differences (no array of them all)."""
+    best_i, best = -1, -math.inf
+    for start in range(0, t.shape[0] - 1, block):
+        gaps = np.diff(t[start:start + block + 1])
+        j = int(np.argmax(gaps))
+        if gaps[j] > best:
+            best_i, best = start + j, gaps[j]
+    return best_i
+
+
+def replay_inputs(log_paths, config) -> list:
+    """Every file and folder a replay reads, which its run folder may neither be nor hold: the
+    logs, the config file (not the built-in default) and a reference run folder
+    (``filter.reference``)."""
+    inputs = [Path(path) for path in log_paths]
+    if Path(config.source).is_file():
+        inputs.append(Path(config.source))
+    if config.filter.reference != DEAD_RECKONED and Path(config.filter.reference).exists():
+        inputs.append(Path(config.filter.reference))
+    return inputs
 
 
 def _run(prepared, config, command_line, progress, emit):

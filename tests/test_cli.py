@@ -387,6 +387,19 @@ BAD_CASES = [
         id="out-holds-input-even-with-force",
     ),
     pytest.param(
+        {**GOOD, "runs/vehicle.toml": load_config().to_toml()},
+        ["log.csv", "--config", "runs/vehicle.toml", "--out", "runs", "--force"], 1,
+        ["runs: holds the input runs/vehicle.toml; refusing to write over inputs"],
+        id="out-holds-the-config-even-with-force",
+    ),
+    pytest.param(
+        {"jump.csv": long_csv(tiny_rows() + [(1e9, "encoder", {"v": 1.0})])}, ["jump.csv"], 1,
+        ["jump.csv row 54 (t = 2.9 s) and jump.csv row 55 (t = 1e+09 s), consecutive readings, are 1e+09 s apart: "
+         "1e+10 state rows at the output step of 0.1 s (at most 1,000,000 in a gap); check the time column's unit "
+         "(time_scale), the time offsets, or set a lower filter.output_rate_hz"],
+        id="time-jump-too-long-for-the-output-rows",
+    ),
+    pytest.param(
         GOOD, [], 2,
         ["Usage: kalnav replay [OPTIONS] LOGS...", "Error: Missing argument 'LOGS...'."],
         id="usage-no-log",

@@ -330,3 +330,43 @@ def test_the_8_state_update_subtracts_the_outer_product_bit_for_bit_and_stays_sy
     apply_components(x, P, ph_rows, innovations, S_seq, 3)
     assert np.array_equal(P, expected)
     assert np.array_equal(P, P.T)
+
+
+def test_chunks_end_early_where_their_output_rows_would_be_too_many(monkeypatch):
+    """A compiled call records at most MAX_CHUNK_OUTPUT_ROWS state rows: a chunk ends early
+    where its events would need more (readings with gaps between them), with the same tables as
+    one chunk, and a gap that alone needs more is refused."""
+    specs = [("encoder", {"sigma_min_mps": 0.02, "scale_factor": 0.01}, None)]
+    gaps = [0.1, 0.1, 2.5, 0.1, 4.0, 0.3, 0.1, 3.3, 0.1]
+    events = [(float(t), 0, [1.0], [0.02]) for t in np.concatenate([[0.0], np.cumsum(gaps)])]
+    whole = run(events, specs)
+    monkeypatch.setattr(engine, "MAX_CHUNK_OUTPUT_ROWS", 45)  # one gap of 4.0 s at 0.1 s: 40 rows
+    calls = []  # the state rows each call recorded
+
+    def counting(sink, states, ledger, carry, control):
+        calls.append(int(carry[engine._K_OUT] - carry[engine._K_BASE]))
+        original_hand_over(sink, states, ledger, carry, control)
+
+    monkeypatch.setattr(engine, "_hand_over", counting)
+    split = run(events, specs)
+    assert len(calls) > 2 and max(calls) <= 45 + 2 and sum(calls) == len(whole["state_t"]) > 100
+    for name in ("state_t", "state_x", "state_P", "ledger_innovation", "ledger_reason"):
+        np.testing.assert_array_equal(split[name], whole[name], err_msg=name)
+    monkeypatch.setattr(engine, "MAX_CHUNK_OUTPUT_ROWS", 30)
+    with pytest.raises(ValueError, match=r"a gap of 4 s between events 4 and 5 \(t = 2.8 and 6.8 s\) needs 40 "
+                                         r"state output rows at the output step of 0.1 s \(at most 30\)"):
+        run(events, specs)
+
+
+original_hand_over = engine._hand_over
+
+
+def test_outputs_before_counts_the_output_times_before_a_time_without_an_array_of_them():
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        t0, step = rng.uniform(-5, 5), rng.choice([0.01, 0.1, 0.3, 1.0])
+        k_out, n_out = int(rng.integers(0, 50)), int(rng.integers(0, 120))
+        t_last = t0 + rng.uniform(-1, 80) * step
+        k = np.arange(k_out, max(k_out, n_out))
+        expected = int(np.sum(t0 + k * step < t_last))
+        assert engine._outputs_before(t_last, k_out, n_out, t0, step) == expected

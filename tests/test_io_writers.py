@@ -181,6 +181,14 @@ def test_input_inside_or_equal_to_out_dir_refused_even_with_force(tmp_path):
         expected = f"{out}: holds the input {inputs[0]}; refusing to write over inputs"
         assert str(info.value) == expected
     assert log.read_text() == "t,sensor\n"
+    # a symbolic link in the folder to a log elsewhere is an input there too
+    elsewhere = tmp_path / "elsewhere.csv"
+    elsewhere.write_text("t,sensor\n")
+    link = out / "link.csv"
+    link.symlink_to(elsewhere)
+    with pytest.raises(OutputError, match=f"holds the input {link}; refusing"):
+        write_run(out, {}, {"a.txt": "a"}, force=True, input_paths=[link])
+    assert link.is_symlink() and log.is_file()
 
 
 def test_failure_part_way_leaves_no_partial_folder(tmp_path):

@@ -51,6 +51,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from kalnav_cli.audit.findings import display, finding, listed
 from kalnav_cli.audit.signals import (
+    MAX_GRID_POINTS,
     MEDIAN_READINGS,
     Track,
     best_lag,
@@ -190,8 +191,9 @@ def _skew(reference: Track, other: Track, quantity: str):
         message = (f"{against}: no clock-skew estimate, the best cross-correlation is {correlation:.2f} "
                    f"(below {SKEW_MIN_CORRELATION:g})")
         return finding("info", other.name, "clock_skew", message, value=None, limit=limit), 0.0
+    stretch = f", over the first {grid[-1] - grid[0]:.0f} s of their overlap" if grid.size == MAX_GRID_POINTS else ""
     message = (f"{against}: time stamps {round(lag * 1000):+d} ms (best cross-correlation {correlation:.3f} of "
-               f"the rates smoothed over {SKEW_SMOOTHING_S:g} s; limit +-{limit * 1000:.0f} ms)")
+               f"the rates smoothed over {SKEW_SMOOTHING_S:g} s{stretch}; limit +-{limit * 1000:.0f} ms)")
     if abs(lag) > limit:
         late = "late" if lag > 0 else "early"
         return finding("warning", other.name, "clock_skew", message + f": its clock runs {late}", lag, limit), lag

@@ -110,13 +110,20 @@ def running_median(x: np.ndarray, readings: int = MEDIAN_READINGS) -> np.ndarray
     return np.median(sliding_window_view(padded, readings), axis=1)
 
 
+#: Most times on a common grid (16 MB of float64; at 10 ms, 5.6 hours): a longer overlap is
+#: sampled over its first stretch, so that a log with a jump in its clock cannot ask for an
+#: array of any size.
+MAX_GRID_POINTS = 2_000_000
+
+
 def common_grid(tracks, step_s: float, margin_s: float) -> np.ndarray:
-    """Times every ``step_s`` over the overlap of the tracks, ``margin_s`` inside each end."""
+    """Times every ``step_s`` over the overlap of the tracks, ``margin_s`` inside each end; at
+    most :data:`MAX_GRID_POINTS`, from the overlap's start."""
     start = max(track.t[0] for track in tracks) + margin_s
     end = min(track.t[-1] for track in tracks) - margin_s
     if end <= start:
         return np.zeros(0)
-    return start + step_s * np.arange(math.floor((end - start) / step_s) + 1)
+    return start + step_s * np.arange(min(math.floor((end - start) / step_s) + 1, MAX_GRID_POINTS))
 
 
 def best_lag(a: np.ndarray, valid_a: np.ndarray, b: np.ndarray, valid_b: np.ndarray, step_s: float,

@@ -226,11 +226,14 @@ def check_output_folder(out_dir, force: bool = False, input_paths=()):
     out_dir = Path(out_dir)
     target = out_dir.resolve()
     for input_path in input_paths:
-        source = Path(input_path).resolve()
-        if source == target or target in source.parents:
-            raise OutputError(
-                f"{out_dir}: holds the input {input_path}; refusing to write over inputs"
-            )
+        # where the input's directory entry lives (a symbolic link inside the folder is an input
+        # there too), and what it points to
+        entry = Path(input_path).absolute()
+        for source in (entry.parent.resolve() / entry.name, entry.resolve()):
+            if source == target or target in source.parents:
+                raise OutputError(
+                    f"{out_dir}: holds the input {input_path}; refusing to write over inputs"
+                )
     if out_dir.exists() and not out_dir.is_dir():
         raise OutputError(f"{out_dir}: exists and is not a folder")
     if out_dir.is_dir() and not force and any(out_dir.iterdir()):

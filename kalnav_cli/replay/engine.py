@@ -55,6 +55,11 @@ NEGLIGIBLE_SPAN_S = 1e-9
 #: Events per compiled call (progress is reported between calls).
 CHUNK_EVENTS = 50_000
 
+#: Most state output rows a compiled call records: a chunk ends early where its events would
+#: need more (10^6 rows of 8 states and 36 covariances are about 350 MB of buffers), and a gap
+#: between two readings that needs more alone is refused (:func:`run_filter`).
+MAX_CHUNK_OUTPUT_ROWS = 1_000_000
+
 #: Rows of the event-record buffer; a call returns early to have it emptied when it is nearly
 #: full (one event writes at most :data:`MAX_RECORDS_PER_EVENT`).
 RECORD_CAPACITY = 256
@@ -577,6 +582,8 @@ def run_filter(
     n_sensors = sensor_code.shape[0]
     t0 = float(event_t[0])
     t_end = float(event_t[-1])
+    if not (t_end - t0) / output_step_s <= MAX_CHUNK_OUTPUT_ROWS * n_events:
+        _refuse_gap(event_t, 0, n_events, output_step_s)
     n_out = int(math.floor((t_end - t0) / output_step_s + 1e-9)) + 1
     options = loop_options() if options is None else np.asarray(options, dtype=float)
     if sensor_measured is None:
@@ -609,8 +616,9 @@ def run_filter(
     row_end = np.cumsum(event_rows)
     buffers = _ChunkBuffers(n_states)
     scratch = loop_scratch(n_states)
-    for begin in range(0, n_events, CHUNK_EVENTS):
-        end = min(begin + CHUNK_EVENTS, n_events)
+    begin = 0
+    while begin < n_events:
+        end = _chunk_end(event_t, begin, int(carry[_K_OUT]), t0, output_step_s)
         if progress is not None:
             progress(begin / n_events)
         out_rows = _outputs_before(float(event_t[end - 1]), int(carry[_K_OUT]), n_out, t0, output_step_s)
@@ -630,6 +638,7 @@ def run_filter(
         _hand_over(sink, states, ledger, carry, control)
         if carry[_STATUS] != records.STATUS_OK:
             break
+        begin = end
     else:
         states, ledger = buffers.get(n_out - carry[_K_OUT], 0)
         carry[_K_BASE], carry[_ROW_BASE] = carry[_K_OUT], carry[_ROW]
@@ -700,10 +709,39 @@ def _reference_arrays(reference):
 
 def _outputs_before(t_last, k_out, n_out, t0, output_step_s):
     """Number of output rows from ``k_out`` whose time is before ``t_last``: the rows a chunk
-    ending with an event at ``t_last`` records (the loop's own test, ``t0 + k step < t``)."""
-    k_last = min(n_out, k_out + max(0, int((t_last - t0) / output_step_s) - k_out) + 3)
-    k = np.arange(k_out, k_last)
-    return int(np.sum(t0 + k * output_step_s < t_last))
+    ending with an event at ``t_last`` records (the loop's own test, ``t0 + k step < t``).
+
+    The output times increase with k, so the rows are those up to the first k that fails the
+    test: found down from an upper bound, with no array of the rows' times."""
+    k = min(n_out, max(k_out, int((t_last - t0) / output_step_s)) + 3)
+    while k > k_out and not t0 + (k - 1) * output_step_s < t_last:
+        k -= 1
+    return max(k - k_out, 0)
+
+
+def _chunk_end(event_t, begin, k_out, t0, output_step_s):
+    """End of the chunk of events from ``begin``: at most :data:`CHUNK_EVENTS` events, ended
+    early where the output rows before an event, counted from ``k_out``, would be more than
+    :data:`MAX_CHUNK_OUTPUT_ROWS` (the count to within a row or two; at least one event, and a
+    gap before it that alone needs more is refused: ValueError)."""
+    end = min(begin + CHUNK_EVENTS, event_t.shape[0])
+    # output rows before each of the chunk's events, about (non-decreasing)
+    rows = (event_t[begin:end] - t0) / output_step_s - k_out
+    fits = int(np.searchsorted(rows, MAX_CHUNK_OUTPUT_ROWS, side="right"))
+    if fits == 0:
+        _refuse_gap(event_t, max(begin - 1, 0), begin + 1, output_step_s)
+    return begin + fits
+
+
+def _refuse_gap(event_t, begin, end, output_step_s):
+    """Raise ValueError naming the longest gap between the events ``begin:end`` and the output
+    rows it needs (more than :data:`MAX_CHUNK_OUTPUT_ROWS` for one call)."""
+    gaps = np.diff(event_t[begin:end])
+    i = begin + int(np.argmax(gaps))
+    raise ValueError(f"a gap of {event_t[i + 1] - event_t[i]:.6g} s between events {i} and {i + 1} "
+                     f"(t = {event_t[i]:.6g} and {event_t[i + 1]:.6g} s) needs "
+                     f"{(event_t[i + 1] - event_t[i]) / output_step_s:.3g} state output rows at the output "
+                     f"step of {output_step_s:g} s (at most {MAX_CHUNK_OUTPUT_ROWS:,})")
 
 
 def ledger_rows(event_z, event_sensor, sensor_dim):

@@ -37,7 +37,7 @@ from kalnav_cli.core.angles import wrap
 from kalnav_cli.core.state import STATE_NAMES
 from kalnav_cli.errors import ConfigError, LogFormatError, OutputError
 from kalnav_cli.io import read_table
-from kalnav_cli.io.writers import write_run
+from kalnav_cli.io.writers import write_run, write_text_atomically
 from kalnav_cli.models.correction import deviation
 from kalnav_cli.models.dispatch import MODEL_MODULES
 from kalnav_cli.pipeline import build_sensor_table, read_replay_logs, replay
@@ -431,13 +431,7 @@ def write_calibrated_config(run: CalibrationRun, out_path, force=False, protecte
         build_config(tomllib.loads(text), str(out))
     except ConfigError as err:
         raise ConfigError(f"calibrated value not accepted: {err}") from None
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = out.parent / f".{out.name}.{os.getpid()}.tmp"
-    # created with the umask's permissions, then renamed over the target in one step
-    with os.fdopen(os.open(staging, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666), "w", encoding="utf-8") as handle:
-        handle.write(text)
-    os.replace(staging, out)
-    return out
+    return write_text_atomically(out, text)
 
 
 def report_markdown(run: CalibrationRun, figures=()) -> str:

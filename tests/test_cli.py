@@ -812,6 +812,9 @@ def test_config_init_writes_a_loadable_file_and_refuses_to_overwrite(in_tmp):
     assert (in_tmp / "vehicle.toml").read_text(encoding="utf-8") == "# my edits\n" + written
     invoke(["config", "init", "vehicle.toml", "--force"])
     assert (in_tmp / "vehicle.toml").read_text(encoding="utf-8") == written
+    # into a folder that is not there yet: made, with nothing but the file left in it
+    invoke(["config", "init", "new/folder/vehicle.toml"])
+    assert [p.name for p in (in_tmp / "new" / "folder").iterdir()] == ["vehicle.toml"]
 
 
 def test_version_in_process_and_as_a_real_command():

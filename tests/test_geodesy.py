@@ -233,6 +233,41 @@ def test_kalnav_geo_point_and_csv(tmp_path):
     assert result.exit_code == 1 and "ENU coordinates need an origin" in result.output
 
 
+@pytest.mark.parametrize("args,text,message", [
+    (["nan", "0", "0"], None, "the point's lat is nan: the numbers must be finite"),
+    (["51", "0"], None, "point 1: no height, which ecef coordinates need"),
+    (["95", "0", "0"], None, "point 1: latitude 95 deg is outside -90..90 (lat 95, lon 0, height 0)"),
+    ([], "lat,lon,height\n51.5,,45\n", "in.csv: row 2, column 'lon': not a number: ''"),
+    ([], "lat,lon,height\n51.5,0,45\n51,inf,2\n", "in.csv: row 3, column 'lon': not a finite number: 'inf'"),
+    ([], "lat,lon,height\n51.5,0,45\n51,1,\n", "in.csv: row 3: no height, which ecef coordinates need"),
+    ([], "lat,lon,height\n51.5,0,45\n95,1,3\n",
+     "in.csv: row 3: latitude 95 deg is outside -90..90 (lat 95, lon 1, height 3)"),
+])
+def test_kalnav_geo_refuses_points_it_cannot_convert_naming_them(tmp_path, monkeypatch, args, text, message):
+    monkeypatch.chdir(tmp_path)
+    if text is not None:
+        (tmp_path / "in.csv").write_text(text, encoding="utf-8")
+        args = ["--input", "in.csv"]
+    result = CliRunner().invoke(cli, ["geo", "--from", "geodetic", "--to", "ecef", *args, "--output", "out.csv"])
+    assert result.exit_code == 1 and result.stderr == f"kalnav: error: {message}\n"
+    assert not (tmp_path / "out.csv").exists()
+
+
+def test_kalnav_geo_never_writes_over_its_input_and_makes_the_output_folder(tmp_path):
+    source = tmp_path / "in.csv"
+    source.write_text("lat,lon,height\n51.5,0,45\n", encoding="utf-8")
+    runner = CliRunner()
+    result = runner.invoke(cli, ["geo", "--from", "geodetic", "--to", "ecef", "--input", str(source), "--output",
+                                 str(source)])
+    assert result.exit_code == 1 and "is the --input; the points are never written over their input" in result.stderr
+    assert source.read_text(encoding="utf-8") == "lat,lon,height\n51.5,0,45\n"
+    out = tmp_path / "new" / "folder" / "out.csv"
+    result = runner.invoke(cli, ["geo", "--from", "geodetic", "--to", "ecef", "--input", str(source), "--output",
+                                 str(out)])
+    assert result.exit_code == 0 and out.read_text(encoding="utf-8").startswith("ecef_x,ecef_y,ecef_z\n3978676.5438,0.0000,")
+    assert [p.name for p in out.parent.iterdir()] == ["out.csv"]  # no staging file left
+
+
 def test_gps_coordinate_fields_are_the_geo_columns():
     """The log field names of a converted gps sensor are the `kalnav geo` CSV columns."""
     for name, fields in schema.GPS_COORDINATE_FIELDS.items():

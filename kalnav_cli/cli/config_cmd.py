@@ -29,9 +29,10 @@ def show(config_path, overrides):
 def init(path, force):
     """Write a commented starting config (the built-in sample vehicle) to PATH."""
     from kalnav_cli.config import starter_toml
+    from kalnav_cli.io.writers import write_text_atomically
 
     target = Path(path)
     if target.exists() and not force:
         raise OutputError(f"{path}: exists; use --force to overwrite")
-    target.write_text(starter_toml(), encoding="utf-8")
+    write_text_atomically(target, starter_toml())
     click.echo(f"kalnav: wrote {path}")

@@ -3,6 +3,7 @@
 from pathlib import Path
 
 import click
+import numpy as np
 
 SYSTEMS = ("geodetic", "ecef", "utm", "enu")
 
@@ -32,16 +33,26 @@ def geo(source, target, origin, zone, south, input_path, output_path, point):
         convert_points, format_points_csv, parse_origin, points_from_values, read_points_csv,
     )
 
+    from kalnav_cli.io.writers import write_text_atomically
+
     if bool(point) == bool(input_path):
         raise KalnavError("give either the numbers of one point or --input FILE")
+    if input_path and output_path and Path(output_path).resolve() == Path(input_path).resolve():
+        raise KalnavError(f"--output {output_path}: is the --input; the points are never written over their input")
     if input_path:
         points = read_points_csv(Path(input_path).read_text(encoding="utf-8"), source, input_path)
+        where, first = f"{input_path}: row", 2
     else:
         points = points_from_values(point, source)
+        where, first = "point", 1
+    if target in ("ecef", "enu") and target != source and np.isnan(points[2]).any():
+        # a point without its height (or up) is horizontal only: it has no ECEF or ENU coordinates
+        raise KalnavError(f"{where} {first + int(np.flatnonzero(np.isnan(points[2]))[0])}: no "
+                          f"{'up' if source == 'enu' else 'height'}, which {target} coordinates need")
     origin_deg = parse_origin(origin) if origin is not None else None
-    text = format_points_csv(convert_points(points, source, target, origin_deg, zone, south))
+    text = format_points_csv(convert_points(points, source, target, origin_deg, zone, south, where, first))
     if output_path:
-        Path(output_path).write_text(text, encoding="utf-8")
+        write_text_atomically(Path(output_path), text)
         click.echo(f"kalnav: wrote {output_path}")
     else:
         click.echo(text, nl=False)

@@ -7,6 +7,7 @@ latitude and longitude, metres otherwise.
 
 import csv
 import io
+import math
 
 import numpy as np
 
@@ -26,7 +27,8 @@ COLUMNS = {
 UTM_LABELS = ("zone", "band", "hemisphere")
 
 
-def convert_points(points, source: str, target: str, origin_deg=None, zone=None, southern=False) -> dict:
+def convert_points(points, source: str, target: str, origin_deg=None, zone=None, southern=False,
+                   where="point", first=1) -> dict:
     """Convert points from one coordinate system to another.
 
     Parameters
@@ -42,6 +44,9 @@ def convert_points(points, source: str, target: str, origin_deg=None, zone=None,
         Norway and Svalbard included, when None).
     southern : bool
         Hemisphere of the ``utm`` input or of an output in a given ``zone``.
+    where, first : str, int
+        How an error names a point: ``f"{where} {first + i}"`` for the i-th (``"point"`` and 1:
+        point 1, 2, ...; a CSV file's ``"FILE: row"`` and 2).
 
     Returns
     -------
@@ -59,8 +64,11 @@ def convert_points(points, source: str, target: str, origin_deg=None, zone=None,
             raise KalnavError(f"unknown coordinate system {name!r} (known: {', '.join(COLUMNS)})")
     a, b, c = (np.atleast_1d(np.asarray(p, float)) for p in points)
     lat, lon, height = _to_geodetic(a, b, c, source, origin_deg, zone, southern)
-    if np.any(np.abs(lat) > 90):
-        raise KalnavError(f"latitude outside -90..90 deg: {lat[np.abs(lat) > 90][0]!r}")
+    outside = np.flatnonzero(np.abs(lat) > 90)
+    if outside.size:
+        i = int(outside[0])
+        inputs = ", ".join(f"{name} {float(value[i]):.10g}" for name, value in zip(COLUMNS[source], (a, b, c)))
+        raise KalnavError(f"{where} {first + i}: latitude {float(lat[i]):.10g} deg is outside -90..90 ({inputs})")
     return _from_geodetic(lat, lon, height, target, origin_deg, zone, southern)
 
 
@@ -139,6 +147,9 @@ def points_from_values(values, source: str) -> list:
     if len(values) not in wanted:
         names = ", ".join(COLUMNS[source])
         raise KalnavError(f"a {source} point is {' or '.join(map(str, wanted))} numbers ({names}), got {len(values)}")
+    for name, value in zip(COLUMNS[source], values):
+        if not math.isfinite(value):
+            raise KalnavError(f"the point's {name} is {value}: the numbers must be finite")
     return [np.array([v], float) for v in list(values) + [np.nan] * (3 - len(values))]
 
 
@@ -148,7 +159,8 @@ def read_points_csv(text: str, source: str, where: str):
     Raises
     ------
     KalnavError
-        A missing column or a cell that is not a number, naming ``where``, the row and column.
+        A missing column, or a cell that is not a finite number, naming ``where``, the row and
+        column; only a height (geodetic, UTM) or an ENU up may be empty (NaN: horizontal only).
     """
     reader = csv.DictReader(io.StringIO(text))
     names = COLUMNS[source]
@@ -156,14 +168,21 @@ def read_points_csv(text: str, source: str, where: str):
     if missing:
         raise KalnavError(f"{where}: missing column(s) {', '.join(missing)} for {source} points "
                           f"(columns: {', '.join(reader.fieldnames or ())})")
+    optional = names[2] if source != "ecef" else None
     columns = [[] for _ in names]
     for row_number, row in enumerate(reader, start=2):
         for column, name in zip(columns, names):
             cell = (row[name] or "").strip()
+            if not cell and name == optional:
+                column.append(np.nan)
+                continue
             try:
-                column.append(float(cell) if cell else np.nan)
+                value = float(cell)
             except ValueError:
                 raise KalnavError(f"{where}: row {row_number}, column {name!r}: not a number: {cell!r}") from None
+            if not math.isfinite(value):
+                raise KalnavError(f"{where}: row {row_number}, column {name!r}: not a finite number: {cell!r}")
+            column.append(value)
     return [np.array(column, float) for column in columns]
 
 

@@ -220,6 +220,23 @@ def _extension(fmt: str) -> str:
     return TABLE_EXTENSIONS[fmt]
 
 
+def write_text_atomically(path: Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to the file ``path`` in one step: into a staging file beside it,
+    created with the umask's permissions, then renamed over ``path``, so that a reader never sees
+    it half-written. Missing parent folders are made. Returns ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    staging = path.parent / f".{path.name}.{os.getpid()}.tmp"
+    try:
+        with os.fdopen(os.open(staging, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666), "w", encoding="utf-8") as out:
+            out.write(text)
+        os.replace(staging, path)
+    except OSError as error:
+        staging.unlink(missing_ok=True)
+        raise OutputError(f"{path}: cannot write: {error.strerror or error}") from None
+    return path
+
+
 def check_output_folder(out_dir, force: bool = False, input_paths=()):
     """Raise :class:`OutputError` if :func:`write_run` would refuse ``out_dir``: it holds an
     input, is a file, or is a non-empty folder and ``force`` is not set."""

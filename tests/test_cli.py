@@ -176,8 +176,10 @@ def baseline(real_log, tmp_path_factory):
     """A replay of the realistic log with the built-in config: the run folder's contents."""
     out = tmp_path_factory.mktemp("baseline") / "run"
     result = invoke(["replay", real_log, "--out", out, "-q"])
-    assert result.stdout == "" and result.stderr == ""
     run = load_run(out)
+    # -q: no result line, no progress; the warnings still go to stderr, one line each
+    assert result.stdout == "" and run["summary"]["warnings"]
+    assert result.stderr == "".join(f"kalnav: warning: {w}\n" for w in run["summary"]["warnings"])
     run["out"] = out
     return run
 

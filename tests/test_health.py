@@ -333,13 +333,16 @@ def test_a_badly_tuned_run_fails_and_says_why(clean_log):
 def test_replay_strict_exits_1_on_fail_after_writing_the_outputs(clean_log, tmp_path):
     runner = CliRunner()
     ok = runner.invoke(cli, ["replay", str(clean_log), "--out", str(tmp_path / "ok"), "--strict", "-q"])
-    assert ok.exit_code == 0 and ok.stderr == ""
-    assert json.loads((tmp_path / "ok" / "summary.json").read_text())["health"]["overall"] != "fail"
+    summary = json.loads((tmp_path / "ok" / "summary.json").read_text())
+    assert summary["health"]["overall"] != "fail"
+    assert ok.exit_code == 0 and ok.stderr == "".join(f"kalnav: warning: {w}\n" for w in summary["warnings"])
     bad = runner.invoke(cli, ["replay", str(clean_log), "--out", str(tmp_path / "bad"), "--strict", "-q",
                               "--set", "sensors.gps.sigma_m=[0.05,0.05,0.1]"])
     assert bad.exit_code == 1
-    assert bad.stderr.startswith("kalnav: error: health verdict fail (--strict): gps rejection_rate: ")
-    assert bad.stderr.endswith(f"(details in {tmp_path / 'bad'}/summary.md)\n")
+    *warnings, error = bad.stderr.splitlines()  # the run's warnings, then the verdict's error
+    assert warnings and all(line.startswith("kalnav: warning: ") for line in warnings)
+    assert error.startswith("kalnav: error: health verdict fail (--strict): gps rejection_rate: ")
+    assert error.endswith(f"(details in {tmp_path / 'bad'}/summary.md)")
     assert (tmp_path / "bad" / "summary.json").is_file() and (tmp_path / "bad" / "states.parquet").is_file()
     lenient = runner.invoke(cli, ["replay", str(clean_log), "--out", str(tmp_path / "lenient"), "-q",
                                   "--set", "sensors.gps.sigma_m=[0.05,0.05,0.1]"])

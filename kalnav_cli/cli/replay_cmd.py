@@ -18,7 +18,8 @@ from kalnav_cli.cli.options import (
 @force_option
 @format_option
 @click.option("--sort", is_flag=True, help="Sort each file's rows by time (stable) instead of failing.")
-@click.option("--quiet", "-q", is_flag=True, help="No progress indicator and no result line.")
+@click.option("--quiet", "-q", is_flag=True,
+              help="No progress indicator, first-compile note or result line; warnings still go to stderr.")
 @click.option("--strict", is_flag=True, help="Exit with status 1 when the health verdict is fail (outputs are still written).")
 @alteration_options
 def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, strict, **what_if):
@@ -56,10 +57,10 @@ def replay(logs, config_path, overrides, out_dir, force, fmt, sort, quiet, stric
         if progress is not None:
             progress.close()
     path = out_dir
+    s = result.summary
+    for warning in s["warnings"]:
+        click.echo(f"kalnav: warning: {warning}", err=True)
     if not quiet:
-        s = result.summary
-        for warning in s["warnings"]:
-            click.echo(f"kalnav: warning: {warning}", err=True)
         click.echo(
             f"kalnav: {s['rows_read']} rows read; {s['measurement_components']} measurement components: "
             f"{s['accepted']} accepted, {s['rejected']} rejected; "

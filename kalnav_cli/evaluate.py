@@ -230,8 +230,19 @@ def _valid_column(path, frame) -> np.ndarray:
 def _numbers(path, frame, name, needed) -> np.ndarray:
     """Column ``name`` as float; it must be numeric and finite on the ``needed`` rows."""
     column = frame[name].to_numpy()
-    if column.dtype.kind not in "iuf":
+    if column.dtype.kind == "b":
         raise LogFormatError(f"{path}: column {name!r}: expected numbers, got {column.dtype} values")
+    if column.dtype.kind not in "iuf":
+        # text among the numbers (a CSV column with a word in it): a row that is not needed may
+        # hold anything
+        values = np.full(column.shape[0], np.nan)
+        for row, value in enumerate(column):
+            try:
+                values[row] = float(value)
+            except (TypeError, ValueError):
+                if needed[row]:
+                    raise LogFormatError(f"{path}: row {row + 1}: column {name!r}: not a number: {value!r}") from None
+        column = values
     column = column.astype(float)
     bad = np.flatnonzero(needed & ~np.isfinite(column))
     if bad.size:

@@ -28,6 +28,9 @@ REQUIRED_COLUMNS = {
     "truth": ("t", *STATE_NAMES),
 }
 
+#: Tables whose required columns a replay writes finite on every row.
+FINITE_TABLES = ("states", "covariance")
+
 #: The JSON documents of a run folder.
 DOCUMENTS = ("summary.json", "manifest.json")
 
@@ -82,7 +85,9 @@ def read_columns(path: Path, kind: str) -> dict:
     Raises
     ------
     LogFormatError
-        Unreadable file, a missing column, or no rows.
+        Unreadable file, a missing column, or no rows; for the states and covariance tables, a
+        required column that is not numbers or not finite on a row (a replay writes them finite:
+        such a table was changed since).
     """
     frame = read_table(path)
     missing = [c for c in REQUIRED_COLUMNS[kind] if c not in frame.columns]
@@ -90,7 +95,17 @@ def read_columns(path: Path, kind: str) -> dict:
         raise LogFormatError(f"{path}: missing column(s) {', '.join(repr(c) for c in missing)}")
     if len(frame) == 0:
         raise LogFormatError(f"{path}: no rows")
-    return {name: frame[name].to_numpy() for name in frame.columns}
+    columns = {name: frame[name].to_numpy() for name in frame.columns}
+    if kind in FINITE_TABLES:
+        for name in REQUIRED_COLUMNS[kind]:
+            column = columns[name]
+            if column.dtype.kind not in "iuf":
+                raise LogFormatError(f"{path}: column {name!r}: expected numbers, got {column.dtype} values")
+            bad = np.flatnonzero(~np.isfinite(column))
+            if bad.size:
+                raise LogFormatError(f"{path}: row {bad[0] + 1}: column {name!r}: not a finite number "
+                                     f"({column[bad[0]]}); {bad.size} such row(s)")
+    return columns
 
 
 def _read_json(path: Path) -> dict:

@@ -141,6 +141,9 @@ def test_invalid_rows_are_skipped_and_counted(drive, truth):
     assert skipped["horizontal"] == kept["horizontal"]
     as_bool = evaluate(drive / "run", write_reference(drive, "bool.parquet", bad | {"valid": valid}))
     assert as_bool["horizontal"] == kept["horizontal"]
+    # an invalid row may hold anything, text too
+    worded = bad | {"x": np.where(valid, truth["x"].astype(str), "no fix").astype(object)}
+    assert evaluate(drive / "run", write_reference(drive, "worded.csv", worded))["horizontal"] == kept["horizontal"]
 
 
 def test_window_scores_only_its_interval(drive, track, truth):
@@ -245,7 +248,9 @@ def test_cli_errors_name_the_option_or_the_file(drive, args, message):
     ({"t": [0.0, 1.0], "x": [0.0, np.nan], "y": [0.0, 0.0]}, "row 2: column 'x': not a finite number (nan)"),
     ({"t": [0.0, 1.0], "x": [0.0, 0.0], "y": [0.0, 0.0], "valid": [1, 2]},
      "row 2: column 'valid': expected true/false or 0/1, got 2"),
-    ({"t": [0.0, 1.0], "x": ["a", "b"], "y": [0.0, 0.0]}, "column 'x': expected numbers, got object values"),
+    ({"t": [0.0, 1.0], "x": ["a", "b"], "y": [0.0, 0.0]}, "row 1: column 'x': not a number: 'a'"),
+    ({"t": [0.0, 1.0, 2.0], "x": [0.0, 1.0, "abc"], "y": [0.0, 0.0, 0.0]}, "row 3: column 'x': not a number: 'abc'"),
+    ({"t": [0.0, 1.0], "x": [True, False], "y": [0.0, 0.0]}, "column 'x': expected numbers, got bool values"),
 ])
 def test_bad_references_are_named(drive, columns, message):
     path = write_reference(drive, "bad.csv", {k: np.asarray(v) for k, v in columns.items()})

@@ -372,6 +372,23 @@ def test_existing_plot_folder_and_run_folder_are_refused_before_drawing(plotted,
         make_plots(run_dir, out_dir=run_dir, force=True)
 
 
+def test_a_run_folder_whose_states_were_changed_to_nan_is_refused_by_plot_and_evaluate(run_dir, tmp_path):
+    from kalnav_cli.evaluate import evaluate
+    from kalnav_cli.io.writers import read_table
+
+    changed = tmp_path / "changed"
+    shutil.copytree(run_dir, changed, ignore=shutil.ignore_patterns("plots"))
+    states = read_table(changed / "states.parquet")
+    states.loc[5:, "x"] = np.nan
+    write_table(changed / "states.parquet", {name: states[name].to_numpy() for name in states.columns}, "parquet")
+    message = rf"{changed / 'states.parquet'}: row 6: column 'x': not a finite number \(nan\); {len(states) - 5} such"
+    with pytest.raises(LogFormatError, match=message):
+        make_plots(changed, out_dir=tmp_path / "plots")
+    with pytest.raises(LogFormatError, match=message):
+        evaluate(changed, changed / "states.parquet")
+    assert not (tmp_path / "plots").exists()
+
+
 def test_a_run_folder_missing_a_table_or_column_is_named(run_dir, drive, tmp_path):
     broken = tmp_path / "broken"
     shutil.copytree(run_dir, broken, ignore=shutil.ignore_patterns("plots", "residuals.parquet"))

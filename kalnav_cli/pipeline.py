@@ -138,16 +138,28 @@ def initial_state(config: Config):
 
 
 def process_noise_density(config: Config) -> np.ndarray:
-    """Body-frame spectral densities q from ``[process_noise]``, shape (8,)."""
+    """Body-frame spectral densities q from ``[process_noise]``, shape (8,).
+
+    Raises
+    ------
+    ConfigError
+        Bounds so large that a density overflows to infinity.
+    """
     pn = config.process_noise
-    return body_noise_density(
-        pn.a_max_mps2,
-        pn.a_weights,
-        math.radians(pn.omega_max_degps),
-        pn.omega_weights,
-        pn.tau_s,
-        pn.sigma_step_s,
-    )
+    with np.errstate(over="ignore"):  # an overflow is the error below, not a warning
+        q = body_noise_density(
+            pn.a_max_mps2,
+            pn.a_weights,
+            math.radians(pn.omega_max_degps),
+            pn.omega_weights,
+            pn.tau_s,
+            pn.sigma_step_s,
+        )
+    if not np.all(np.isfinite(q)):
+        raise ConfigError(f"{config.source}: process_noise: a_max_mps2 = {pn.a_max_mps2:g}, omega_max_degps = "
+                          f"{pn.omega_max_degps:g}, tau_s = {pn.tau_s:g} give an infinite noise density; "
+                          f"the bounds are physical rates, a few m/s^2 and deg/s")
+    return q
 
 
 def rate_gap_density(config: Config) -> float:

@@ -360,6 +360,12 @@ BAD_CASES = [
         id="set-unknown-key",
     ),
     pytest.param(
+        GOOD, ["log.csv", "--set", "process_noise.a_max_mps2=1e300"], 1,
+        ["<built-in default>: process_noise: a_max_mps2 = 1e+300, omega_max_degps = 15, tau_s = 0.7 give an "
+         "infinite noise density; the bounds are physical rates, a few m/s^2 and deg/s"],
+        id="process-noise-overflows",
+    ),
+    pytest.param(
         GOOD, ["log.csv", "--set", "vehicel.wheelbase_m=3"], 1,
         [f"--set: vehicel: unknown table (known: {TOP_LEVEL_TABLES})"],
         id="set-unknown-table",
@@ -842,6 +848,23 @@ def test_console_script_is_main_which_freezes_the_collector_at_exit(tmp_path):
                               timeout=120, check=False, cwd=tmp_path)
         assert done.stdout.splitlines()[-1] == expected, done.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_a_termination_signal_unwinds_the_command_and_leaves_no_staging_folder(tmp_path):
+    # main's SIGTERM handler ends the command by an exception, as Ctrl-C does: a run folder
+    # being written is removed with its staging folder (a child signals itself mid-write)
+    probe = ("import os, signal, sys, time\nimport kalnav_cli.cli.main as m\n"
+             "from kalnav_cli.io.writers import RunWriter\n"
+             "sys.argv = ['kalnav', 'sleep-in-a-run-folder']\n"
+             "@m.cli.command('sleep-in-a-run-folder')\ndef hold():\n"
+             "    with RunWriter('run', 'parquet'):\n"
+             "        os.kill(os.getpid(), signal.SIGTERM)\n"
+             "        time.sleep(30)\n"
+             "m.main()\n")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=False,
+                          cwd=tmp_path)
+    assert (done.returncode, done.stderr) == (128 + 15, "kalnav: terminated\n")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_simulate_unknown_scenario_names_the_known_ones(in_tmp):

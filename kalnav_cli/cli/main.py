@@ -5,6 +5,7 @@ row or key), 2 a usage error (click's own).
 """
 
 import gc
+import signal
 import sys
 import traceback
 
@@ -48,11 +49,23 @@ def main():
     collector (:func:`gc.freeze`): they are freed by reference counting all the same, and the
     collector's passes over them at exit took 0.3 s of a 3 s replay (1-hour bench log; README:
     Performance). Called in-process (tests), use :func:`cli`: it leaves the collector alone.
+
+    A termination signal (SIGTERM, as ``kill`` and job schedulers send) ends the command as
+    Ctrl-C does, by an exception: the run folder being written is removed with its staging
+    folder (killed outright, the staging folders were left behind). Exit status 128 + 15.
     """
+    signal.signal(signal.SIGTERM, _terminate)
     try:
         cli()
     finally:
         gc.freeze()
+
+
+def _terminate(signum, _frame):
+    """SIGTERM handler of :func:`main`: unwind the command (its ``finally`` and ``with`` blocks
+    clean up), then exit with 128 + the signal number."""
+    click.echo("kalnav: terminated", err=True)
+    sys.exit(128 + signum)
 
 
 def _register():

@@ -45,6 +45,7 @@ RULES = {
     "audit": {
         "numpy", "kalnav_cli.audit", "kalnav_cli.config", "kalnav_cli.errors", "kalnav_cli.health", "kalnav_cli.io",
         "kalnav_cli.models", "kalnav_cli.summary", "kalnav_cli.georef", "kalnav_cli.gps_quality",
+        "kalnav_cli.replay",
     },
     "check.py": {
         "numpy", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io", "kalnav_cli.summary",

@@ -123,6 +123,21 @@ def test_gps_outlier_fixes_and_a_lasting_jump_are_warned_with_times_and_distance
     assert jump["value"] > jump["limit"] > 3 * 12.0  # 3 x the top speed of the drive
 
 
+def test_a_gap_the_replay_refuses_is_a_blocker(tmp_path):
+    log = {k: np.asarray(v).copy() for k, v in clean_log().items()}
+    late = log["t"] > 30.0
+    log["t"] = np.where(late, log["t"] + 2e6, log["t"])  # a jump of 2e6 s in the logger's clock
+    result = audit_of(log, tmp_path)
+    gap = only(result, "time_gap", None)
+    assert gap["level"] == "blocker" and gap["value"] == pytest.approx(2e6, rel=1e-3)
+    assert gap["message"].endswith("over the 1,000,000 a replay takes in a gap (a time column in another unit, a "
+                                   "jump in a clock, a time offset): replay refuses the log")
+
+
+def test_the_clean_log_has_no_time_gap(clean_result):
+    assert "time_gap" not in [f["check"] for f in clean_result["findings"]]
+
+
 def test_time_going_backwards_is_a_blocker_naming_the_row(tmp_path):
     log = faults.time_reversal(clean_log(), "gyro", 1000)
     gyro = np.flatnonzero(clean_log()["sensor"] == "gyro")

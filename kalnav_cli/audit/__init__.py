@@ -25,7 +25,7 @@ from kalnav_cli.audit.readings import read_audit_log
 from kalnav_cli.audit.report import audit_markdown
 from kalnav_cli.audit.signals import intervals
 from kalnav_cli.audit.timing import THRESHOLDS as TIMING_THRESHOLDS
-from kalnav_cli.audit.timing import timing_findings
+from kalnav_cli.audit.timing import replay_gap_findings, timing_findings
 from kalnav_cli.config import Config, load_config
 from kalnav_cli.errors import LogFormatError
 
@@ -74,7 +74,8 @@ def audit_logs(log_paths, config=None, overrides=()) -> dict:
     if not audit.log.t.size:
         empty = finding("blocker", None, "read", "no readings in any input file: there is nothing to replay")
         return _result(log_paths, config, inputs, sensors, [empty] + timing_findings(audit))
-    findings = timing_findings(audit) + motion_findings(audit) + position_findings(audit) + quality_findings(audit, config)
+    findings = timing_findings(audit) + replay_gap_findings(audit, config)
+    findings += motion_findings(audit) + position_findings(audit) + quality_findings(audit, config)
     return _result(log_paths, config, inputs, sensors, findings)
 
 

@@ -30,6 +30,7 @@ from kalnav_cli.audit.findings import display, finding, listed
 from kalnav_cli.audit.readings import backward_rows
 from kalnav_cli.audit.signals import GAP_FACTOR, GAP_MIN_S, gap_limit, intervals
 from kalnav_cli.health import SPORADIC_TYPES
+from kalnav_cli.replay.engine import MAX_CHUNK_OUTPUT_ROWS
 
 STUCK_MIN_READINGS = 10
 STUCK_MIN_S = 1.0
@@ -46,6 +47,29 @@ def timing_findings(audit) -> list:
             for check in (_rate, _gap, _duplicates, _repeated_time, _absent, _stuck):
                 findings += check(stream)
     return findings
+
+
+def replay_gap_findings(audit, config) -> list:
+    """A blocker where the replay refuses the log: two consecutive readings (all sensors, with
+    their time offsets) so far apart that the gap needs more state rows at the output step than
+    one compiled call records (:data:`~kalnav_cli.replay.engine.MAX_CHUNK_OUTPUT_ROWS`)."""
+    times = [stream.t + config.sensors[name].time_offset_s for name, stream in audit.streams.items() if stream.rows]
+    if not times:
+        return []
+    t = np.sort(np.concatenate(times))
+    if t.size < 2:
+        return []
+    step = config.filter.predict_step_s if config.filter.output_rate_hz == 0 else 1.0 / config.filter.output_rate_hz
+    gaps = np.diff(t)
+    i = int(np.argmax(gaps))
+    rows = gaps[i] / step
+    if rows <= MAX_CHUNK_OUTPUT_ROWS:
+        return []
+    message = (f"readings {gaps[i]:.6g} s apart, from {t[i]:.6g} to {t[i + 1]:.6g} s: {rows:.3g} state rows at the "
+               f"output step of {step:g} s, over the {MAX_CHUNK_OUTPUT_ROWS:,} a replay takes in a gap (a time "
+               f"column in another unit, a jump in a clock, a time offset): replay refuses the log")
+    return [finding("blocker", None, "time_gap", message, value=float(gaps[i]), limit=MAX_CHUNK_OUTPUT_ROWS * step,
+                    t_s=float(t[i]))]
 
 
 def _presence(audit) -> list:

@@ -41,7 +41,9 @@ from kalnav_cli.models.dispatch import MAX_PARAMS, MODEL_MODULES, filter_reading
 from kalnav_cli.models.registry import ALL_FIELDS, MAX_FIELDS, SENSOR_TYPES
 from kalnav_cli.reference import DEAD_RECKONED, linearisation
 from kalnav_cli.replay import records
-from kalnav_cli.replay.engine import LEDGER_COLUMNS, MAX_CHUNK_OUTPUT_ROWS, ledger_rows, n_covariance, run_filter
+from kalnav_cli.replay.engine import (
+    LEDGER_COLUMNS, MAX_CHUNK_OUTPUT_ROWS, largest_gap, ledger_rows, n_covariance, run_filter,
+)
 from kalnav_cli.replay.events import event_order, sensor_ranks
 from kalnav_cli.replay.policy import loop_options, sensor_policy
 from kalnav_cli.summary import build_summary, summary_markdown
@@ -323,8 +325,7 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
     # the events in replay order, converted in place; the file-order readings are not kept (a
     # long log's readings are held once)
     event_t, event_sensor, event_skip = log.t[order], sensor_index[order], skip[order].astype(np.int64)
-    step = config.filter.predict_step_s
-    output_step = step if config.filter.output_rate_hz == 0 else 1.0 / config.filter.output_rate_hz
+    step, output_step = config.filter.predict_step_s, config.filter.output_step_s
     check_gaps(event_t, order, log, output_step)
     event_z = log.values[order]
     log = dataclasses.replace(log, values=None)
@@ -451,7 +452,7 @@ def check_gaps(event_t, order, log, output_step_s):
     output rows than one compiled call records (:data:`~kalnav_cli.replay.engine.MAX_CHUNK_OUTPUT_ROWS`):
     a time column in another unit than the config says, a jump in a logger's clock or a time
     offset far too large. LogFormatError naming both readings' files and rows."""
-    i = _largest_gap(event_t)
+    i = largest_gap(event_t)
     if i < 0 or (event_t[i + 1] - event_t[i]) / output_step_s <= MAX_CHUNK_OUTPUT_ROWS:
         return
     a, b = order[i], order[i + 1]
@@ -463,18 +464,6 @@ def check_gaps(event_t, order, log, output_step_s):
         f"{output_step_s:g} s (at most {MAX_CHUNK_OUTPUT_ROWS:,} in a gap); check the time column's unit "
         f"(time_scale), the time offsets, or set a lower filter.output_rate_hz"
     )
-
-
-def _largest_gap(t, block=1 << 20) -> int:
-    """Index i of the largest ``t[i + 1] - t[i]`` (-1 for fewer than two times), over blocks of
-    ``block`` differences (no array of them all)."""
-    best_i, best = -1, -math.inf
-    for start in range(0, t.shape[0] - 1, block):
-        gaps = np.diff(t[start:start + block + 1])
-        j = int(np.argmax(gaps))
-        if gaps[j] > best:
-            best_i, best = start + j, gaps[j]
-    return best_i
 
 
 def replay_inputs(log_paths, config) -> list:

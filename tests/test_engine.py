@@ -370,3 +370,11 @@ def test_outputs_before_counts_the_output_times_before_a_time_without_an_array_o
         k = np.arange(k_out, max(k_out, n_out))
         expected = int(np.sum(t0 + k * step < t_last))
         assert engine._outputs_before(t_last, k_out, n_out, t0, step) == expected
+
+
+def test_largest_gap_over_blocks_equals_the_whole_array_s():
+    rng = np.random.default_rng(7)
+    for n in (0, 1, 2, 3, 7, 50):
+        t = np.cumsum(rng.uniform(0.0, 1.0, n))
+        expected = int(np.argmax(np.diff(t))) if n > 1 else -1
+        assert [engine.largest_gap(t, block) for block in (1, 2, 3, 1 << 20)] == [expected] * 4

@@ -30,7 +30,7 @@ from kalnav_cli.audit.findings import display, finding, listed
 from kalnav_cli.audit.readings import backward_rows
 from kalnav_cli.audit.signals import GAP_FACTOR, GAP_MIN_S, gap_limit, intervals
 from kalnav_cli.health import SPORADIC_TYPES
-from kalnav_cli.replay.engine import MAX_CHUNK_OUTPUT_ROWS
+from kalnav_cli.replay.engine import MAX_CHUNK_OUTPUT_ROWS, largest_gap
 
 STUCK_MIN_READINGS = 10
 STUCK_MIN_S = 1.0
@@ -57,18 +57,15 @@ def replay_gap_findings(audit, config) -> list:
     if not times:
         return []
     t = np.sort(np.concatenate(times))
-    if t.size < 2:
+    i = largest_gap(t)
+    step = config.filter.output_step_s
+    gap = float(t[i + 1] - t[i]) if i >= 0 else 0.0
+    if gap / step <= MAX_CHUNK_OUTPUT_ROWS:
         return []
-    step = config.filter.predict_step_s if config.filter.output_rate_hz == 0 else 1.0 / config.filter.output_rate_hz
-    gaps = np.diff(t)
-    i = int(np.argmax(gaps))
-    rows = gaps[i] / step
-    if rows <= MAX_CHUNK_OUTPUT_ROWS:
-        return []
-    message = (f"readings {gaps[i]:.6g} s apart, from {t[i]:.6g} to {t[i + 1]:.6g} s: {rows:.3g} state rows at the "
+    message = (f"readings {gap:.6g} s apart, from {t[i]:.6g} to {t[i + 1]:.6g} s: {gap / step:.3g} state rows at the "
                f"output step of {step:g} s, over the {MAX_CHUNK_OUTPUT_ROWS:,} a replay takes in a gap (a time "
                f"column in another unit, a jump in a clock, a time offset): replay refuses the log")
-    return [finding("blocker", None, "time_gap", message, value=float(gaps[i]), limit=MAX_CHUNK_OUTPUT_ROWS * step,
+    return [finding("blocker", None, "time_gap", message, value=gap, limit=MAX_CHUNK_OUTPUT_ROWS * step,
                     t_s=float(t[i]))]
 
 

@@ -82,6 +82,11 @@ class FilterConfig:
     zupt: ZuptConfig
     failure: FailureConfig
 
+    @property
+    def output_step_s(self) -> float:
+        """Spacing of the state output rows (s): the predict step when ``output_rate_hz`` is 0."""
+        return self.predict_step_s if self.output_rate_hz == 0 else 1.0 / self.output_rate_hz
+
 
 @dataclass(frozen=True)
 class ProcessNoiseConfig:

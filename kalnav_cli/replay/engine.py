@@ -733,11 +733,22 @@ def _chunk_end(event_t, begin, k_out, t0, output_step_s):
     return begin + fits
 
 
+def largest_gap(t, block=1 << 20) -> int:
+    """Index i of the largest ``t[i + 1] - t[i]`` of a time-ordered array (-1 for fewer than two
+    times), over blocks of ``block`` differences (no array of them all)."""
+    best_i, best = -1, -math.inf
+    for start in range(0, t.shape[0] - 1, block):
+        gaps = np.diff(t[start:start + block + 1])
+        j = int(np.argmax(gaps))
+        if gaps[j] > best:
+            best_i, best = start + j, gaps[j]
+    return best_i
+
+
 def _refuse_gap(event_t, begin, end, output_step_s):
     """Raise ValueError naming the longest gap between the events ``begin:end`` and the output
     rows it needs (more than :data:`MAX_CHUNK_OUTPUT_ROWS` for one call)."""
-    gaps = np.diff(event_t[begin:end])
-    i = begin + int(np.argmax(gaps))
+    i = begin + largest_gap(event_t[begin:end])
     raise ValueError(f"a gap of {event_t[i + 1] - event_t[i]:.6g} s between events {i} and {i + 1} "
                      f"(t = {event_t[i]:.6g} and {event_t[i + 1]:.6g} s) needs "
                      f"{(event_t[i + 1] - event_t[i]) / output_step_s:.3g} state output rows at the output "

@@ -35,9 +35,9 @@ from kalnav_cli.config.toml_text import dump_toml
 from kalnav_cli.config.validate import build_config
 from kalnav_cli.core.angles import wrap
 from kalnav_cli.core.state import STATE_NAMES
-from kalnav_cli.errors import ConfigError, LogFormatError, OutputError
-from kalnav_cli.io import read_table
+from kalnav_cli.errors import ConfigError, OutputError
 from kalnav_cli.io.writers import write_run, write_text_atomically
+from kalnav_cli.run_folder import read_truth
 from kalnav_cli.models.correction import deviation
 from kalnav_cli.models.dispatch import MODEL_MODULES
 from kalnav_cli.pipeline import build_sensor_table, read_replay_logs, replay
@@ -257,12 +257,10 @@ def filter_estimates(log_paths, config: Config, sort=False, read=None) -> "Filte
 
 
 def read_reference(path) -> tuple:
-    """``(t (m,), states (m, 8))`` of a truth or states table; LogFormatError naming a missing column."""
-    table = read_table(path)
-    for column in ("t",) + STATE_NAMES:
-        if column not in table:
-            raise LogFormatError(f"{path}: reference table has no column {column!r} "
-                                 f"(needs t, {', '.join(STATE_NAMES)})")
+    """``(t (m,), states (m, 8))`` of a truth or states table (:func:`~kalnav_cli.run_folder.read_truth`:
+    LogFormatError naming a missing column, a row whose time does not increase or a value that
+    is not a finite number)."""
+    table = read_truth(path)
     return (np.asarray(table["t"], float), np.column_stack([np.asarray(table[n], float) for n in STATE_NAMES]))
 
 
@@ -417,9 +415,7 @@ def write_calibrated_config(run: CalibrationRun, out_path, force=False, protecte
         A calibrated value outside its key's range (the message names the key).
     """
     out = Path(out_path)
-    inputs = [*run.log_paths, *protected, *([run.reference_path] if run.reference_path else [])]
-    if not run.config.source.startswith("<"):
-        inputs.append(run.config.source)
+    inputs = calibration_inputs(run.log_paths, run.config.source, run.reference_path) + list(protected)
     for path in inputs:
         if out.exists() and Path(path).exists() and os.path.samefile(out, path):
             raise OutputError(f"{out}: is an input ({path}); the calibrated config is never written over an input")
@@ -477,9 +473,23 @@ def _filter_markdown(estimates: "FilterEstimates | None") -> list:
     return lines
 
 
-def write_report(run: CalibrationRun, report_dir, images: dict, force=False) -> Path:
+def write_report(run: CalibrationRun, report_dir, images: dict, force=False, protected=()) -> Path:
     """report.md and the PNG ``images`` (file name -> PNG bytes, drawn from :attr:`CalibrationRun.figures`
     and the filter pass by :func:`kalnav_cli.plots.calibration.report_images`) into ``report_dir``
-    (:func:`~kalnav_cli.io.write_run`: atomic, an existing non-empty folder only with ``force``)."""
+    (:func:`~kalnav_cli.io.write_run`: atomic, an existing non-empty folder only with ``force``,
+    never one that is or holds an input of the run, :func:`calibration_inputs`, or a file of
+    ``protected``: the calibrated config)."""
     documents = {"report.md": report_markdown(run, tuple(images)), **images}
-    return write_run(report_dir, {}, documents, force=force, input_paths=run.log_paths)
+    inputs = calibration_inputs(run.log_paths, run.config.source, run.reference_path) + list(protected)
+    return write_run(report_dir, {}, documents, force=force, input_paths=inputs)
+
+
+def calibration_inputs(log_paths, config_source, reference_path) -> list:
+    """The files a calibration reads: the logs, the config file (not the built-in default) and
+    the reference table."""
+    inputs = [Path(path) for path in log_paths]
+    if Path(config_source).is_file():
+        inputs.append(Path(config_source))
+    if reference_path:
+        inputs.append(Path(reference_path))
+    return inputs

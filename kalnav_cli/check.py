@@ -32,6 +32,7 @@ from kalnav_cli.core.state import IS_ANGLE, STATE_NAMES, STATE_UNITS
 from kalnav_cli.errors import LogFormatError, OutputError
 from kalnav_cli.io import file_sha256, read_table, write_run
 from kalnav_cli.summary import FIELD_DISPLAY
+from kalnav_cli.run_folder import read_truth
 from kalnav_cli.truth import covariance_matrices, horizontal_error, nees, state_errors
 
 #: Version of the layout of golden.json.
@@ -265,7 +266,7 @@ def accuracy(run_dir, truth_path) -> dict:
         horizontal error (m) and mean NEES of the 8 states, over the state rows.
     """
     run_dir = Path(run_dir)
-    truth = read_table(truth_path)
+    truth = read_truth(truth_path)
     errors = state_errors(_run_table(run_dir, "states"), truth)
     horizontal = horizontal_error(errors)
     return {
@@ -327,6 +328,10 @@ def write_baseline(run_dir, baseline_dir, truth_path=None) -> Path:
     return write_run(baseline_dir, {STATES_TABLE: table}, {GOLDEN_FILE: golden}, force=True, input_paths=inputs)
 
 
+#: The keys of golden.json besides ``format``, and the JSON types they hold.
+BASELINE_KEYS = {"files": (dict,), "provenance": (dict,), "summary": (dict,), "accuracy": (dict, type(None))}
+
+
 def read_baseline(baseline_dir) -> tuple:
     """``(golden, states)`` of a baseline folder; LogFormatError when it is not one."""
     baseline_dir = Path(baseline_dir)
@@ -334,8 +339,16 @@ def read_baseline(baseline_dir) -> tuple:
     if not path.is_file():
         raise LogFormatError(f"{baseline_dir}: no {GOLDEN_FILE} (not a baseline folder; make one with --update)")
     golden = _json(path)
+    if not isinstance(golden, dict):
+        raise LogFormatError(f"{path}: expected a JSON object, got {type(golden).__name__}")
     if golden.get("format") != BASELINE_FORMAT:
         raise LogFormatError(f"{path}: format {golden.get('format')!r}, expected {BASELINE_FORMAT}")
+    for key, kinds in BASELINE_KEYS.items():
+        if key not in golden:
+            raise LogFormatError(f"{path}: missing key {key!r} (remake the baseline with --update)")
+        if not isinstance(golden[key], kinds):
+            raise LogFormatError(f"{path}: key {key!r}: expected {' or '.join(k.__name__ for k in kinds)}, got "
+                                 f"{type(golden[key]).__name__}")
     frame = read_table(baseline_dir / f"{STATES_TABLE}.parquet")
     return golden, {column: frame[column].to_numpy() for column in frame.columns}
 

@@ -28,8 +28,9 @@ REQUIRED_COLUMNS = {
     "truth": ("t", *STATE_NAMES),
 }
 
-#: Tables whose required columns a replay writes finite on every row.
-FINITE_TABLES = ("states", "covariance")
+#: Tables whose required columns must be finite numbers on every row (a replay and
+#: ``kalnav simulate`` write them so).
+FINITE_TABLES = ("states", "covariance", "truth")
 
 #: The JSON documents of a run folder.
 DOCUMENTS = ("summary.json", "manifest.json")
@@ -87,7 +88,7 @@ def read_columns(path: Path, kind: str) -> dict:
     LogFormatError
         Unreadable file, a missing column, or no rows; for the states and covariance tables, a
         required column that is not numbers or not finite on a row (a replay writes them finite:
-        such a table was changed since).
+        such a table was changed since; a truth table likewise).
     """
     frame = read_table(path)
     missing = [c for c in REQUIRED_COLUMNS[kind] if c not in frame.columns]

@@ -49,14 +49,14 @@ RULES = {
     },
     "check.py": {
         "numpy", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io", "kalnav_cli.summary",
-        "kalnav_cli.truth",
+        "kalnav_cli.truth", "kalnav_cli.run_folder",
     },
     "truth.py": {"numpy", "kalnav_cli.core"},
     "alterations.py": {"numpy", "kalnav_cli.errors"},
     "calibration": {"numpy", "scipy", "kalnav_cli.calibration", "kalnav_cli.core", "kalnav_cli.models.registry", "kalnav_cli.errors"},
     "calibrate.py": {
         "numpy", "kalnav_cli.calibration", "kalnav_cli.config", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io",
-        "kalnav_cli.models", "kalnav_cli.pipeline",
+        "kalnav_cli.models", "kalnav_cli.pipeline", "kalnav_cli.run_folder",
     },
     "reference.py": {"numpy", "kalnav_cli.core", "kalnav_cli.errors", "kalnav_cli.io", "kalnav_cli.replay"},
     "initialisation.py": {"numpy", "kalnav_cli.core", "kalnav_cli.models"},

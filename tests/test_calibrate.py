@@ -3,6 +3,7 @@ report's warnings, refusals."""
 
 import dataclasses
 import math
+import shutil
 import tomllib
 
 import numpy as np
@@ -119,6 +120,29 @@ def test_cli_warns_writes_the_report_and_refuses_an_input_as_out(drive, tmp_path
     assert refused.exit_code == 1
     assert refused.stderr == (f"kalnav: error: {tmp_path / 'c.toml'}: is an input ({tmp_path / 'c.toml'}); "
                               "the calibrated config is never written over an input\n")
+
+
+def test_the_report_folder_may_not_hold_an_input_or_the_calibrated_config(drive, tmp_path):
+    """Refused before the fits and before anything is written, even with --force."""
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    config = folder / "car.toml"
+    config.write_text(load_config().to_toml(), encoding="utf-8")
+    reference = folder / "ref.parquet"
+    shutil.copyfile(drive["truth"], reference)
+    cases = [
+        (["--config", str(config), "--out", str(tmp_path / "a.toml")], config),
+        (["--reference", str(reference), "--out", str(tmp_path / "b.toml")], reference),
+        (["--out", str(folder / "c.toml")], folder / "c.toml"),
+    ]
+    for extra, held in cases:
+        result = CliRunner().invoke(cli, ["calibrate", str(drive["log"]), *extra, "--report", str(folder), "--force"],
+                                    prog_name="kalnav")
+        assert result.exit_code == 1, result.output
+        assert result.stderr == f"kalnav: error: {folder}: holds the input {held}; refusing to write over inputs\n"
+        assert "parameters determined" not in result.stdout
+    assert sorted(p.name for p in folder.iterdir()) == ["car.toml", "ref.parquet"]
+    assert not (tmp_path / "a.toml").exists() and not (tmp_path / "b.toml").exists()
 
 
 def test_existing_out_needs_force_and_a_reference_determines_the_ahrs_tilt_biases(drive):

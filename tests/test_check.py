@@ -15,7 +15,7 @@ from kalnav_cli.check import (
 from kalnav_cli.cli.main import cli
 from kalnav_cli.errors import ConfigError
 from kalnav_cli.io.logs import file_sha256
-from kalnav_cli.io.writers import write_table
+from kalnav_cli.io.writers import read_table, write_table
 from kalnav_cli.sim import simulate
 
 REPO = Path(__file__).resolve().parent.parent
@@ -203,6 +203,40 @@ def test_usage_problems_exit_2(drive, tmp_path):
     assert "Missing option '--baseline'" in kalnav("check", drive / "run", code=2).stderr
     not_a_run = kalnav("check", tmp_path, "--baseline", drive / "golden", code=2)
     assert not_a_run.stderr == f"kalnav: error: {tmp_path}: no summary.json (not a kalnav run folder?)\n"
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda golden: golden.pop("files"), "missing key 'files' (remake the baseline with --update)"),
+    (lambda golden: golden.update(summary=[]), "key 'summary': expected dict, got list"),
+    (lambda golden: golden.update(accuracy=3), "key 'accuracy': expected dict or NoneType, got int"),
+])
+def test_a_baseline_missing_a_key_is_a_usage_error_naming_it(drive, tmp_path, change, message):
+    baseline = tmp_path / "golden"
+    shutil.copytree(drive / "golden", baseline)
+    golden = json.loads((baseline / "golden.json").read_text())
+    change(golden)
+    (baseline / "golden.json").write_text(json.dumps(golden))
+    result = kalnav("check", drive / "run", "--baseline", baseline, code=2)
+    assert result.stderr == f"kalnav: error: {baseline / 'golden.json'}: {message}\n"
+
+
+def test_a_truth_missing_a_column_or_holding_nan_is_a_usage_error_naming_it(drive, tmp_path):
+    """(With --update: a run byte-identical to its baseline is not scored against the truth.)"""
+    truth = read_table(drive / "truth.parquet")
+    baseline = tmp_path / "golden"
+    shutil.copytree(drive / "golden", baseline)
+    write_table(tmp_path / "xy.parquet", {name: truth[name].to_numpy() for name in ("t", "x", "y")}, "parquet")
+    result = kalnav("check", drive / "run", "--baseline", baseline, "--truth", tmp_path / "xy.parquet", "--update",
+                    code=2)
+    assert result.stderr.startswith(f"kalnav: error: {tmp_path / 'xy.parquet'}: missing column(s) 'z', 'v'")
+    columns = {name: truth[name].to_numpy().copy() for name in truth.columns}
+    columns["pitch"][99] = np.nan
+    write_table(tmp_path / "nan.parquet", columns, "parquet")
+    result = kalnav("check", drive / "run", "--baseline", baseline, "--truth", tmp_path / "nan.parquet", "--update",
+                    code=2)
+    assert result.stderr == (f"kalnav: error: {tmp_path / 'nan.parquet'}: row 100: column 'pitch': not a finite "
+                             "number (nan); 1 such row(s)\n")
+    assert (baseline / "golden.json").read_bytes() == (drive / "golden" / "golden.json").read_bytes()
 
 
 def test_update_refuses_a_folder_that_is_not_a_baseline(drive, tmp_path):

@@ -131,6 +131,10 @@ class AppliedAlterations:
     record: "dict | None"
 
 
+#: Largest N of ``--decimate S:N`` (more than any log's readings; it stays an int64).
+MAX_DECIMATION = 10**12
+
+
 def parse_alterations(drop=(), only=(), outage=(), decimate=(), time_offset=(), noise=(),
                       noise_seed=None) -> Alterations:
     """Parse the what-if options of ``kalnav replay`` (each a sequence of the strings given).
@@ -332,6 +336,8 @@ def _decimation(text: str, value: str) -> int:
     n = int(value)
     if n < 1:
         _fail("--decimate", text, f"N must be >= 1, got {n}")
+    if n > MAX_DECIMATION:
+        _fail("--decimate", text, f"N must be at most {MAX_DECIMATION:.0e}")
     return n
 
 

@@ -280,8 +280,16 @@ def _horizontal(t, error, s, inside, defined, probability) -> dict:
     }
 
 
+#: Most distance checkpoints a report holds.
+MAX_CHECKPOINTS = 100_000
+
+
 def _checkpoints(t, error, s, checkpoint_m) -> list:
-    marks = checkpoint_m * np.arange(1, int(s[-1] // checkpoint_m) + 1)
+    n = s[-1] // checkpoint_m
+    if n > MAX_CHECKPOINTS:
+        raise KalnavError(f"checkpoint_m (--checkpoint-m): {checkpoint_m:g} m gives {n:.3g} checkpoints over the "
+                          f"{s[-1]:.6g} m travelled (at most {MAX_CHECKPOINTS:,})")
+    marks = checkpoint_m * np.arange(1, int(n) + 1)
     first = np.searchsorted(s, marks, side="left")  # first row with s >= mark
     return [{"distance_m": float(mark), "t_s": float(t[k]), "error_m": float(error[k]),
              "percent_of_distance": float(100.0 * error[k] / mark)} for mark, k in zip(marks, first)]

@@ -78,6 +78,7 @@ def test_parse_sorts_joins_and_keeps_outages_in_order():
     ({"outage": ["gps:20-10"]}, "--outage 'gps:20-10': T1 (10) is before T0 (20)"),
     ({"outage": ["gps:0-1e999"]}, "--outage 'gps:0-1e999': T0 and T1 must be finite"),
     ({"decimate": ["gps:0"]}, "--decimate 'gps:0': N must be >= 1, got 0"),
+    ({"decimate": ["gps:99999999999999999999999"]}, "--decimate 'gps:99999999999999999999999': N must be at most 1e+12"),
     ({"decimate": ["gps:2.5"]}, "--decimate 'gps:2.5': N must be an integer"),
     ({"decimate": ["gps:2", "gps:3"]}, "--decimate 'gps:3': sensor 'gps' is given twice"),
     ({"time_offset": ["gps:soon"]}, "--time-offset 'gps:soon': SECONDS must be a number"),

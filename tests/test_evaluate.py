@@ -259,6 +259,12 @@ def test_bad_references_are_named(drive, columns, message):
     assert str(info.value) == f"{path}: {message}"
 
 
+def test_checkpoints_so_close_that_they_would_be_too_many_are_refused(drive):
+    with pytest.raises(KalnavError, match=r"checkpoint_m \(--checkpoint-m\): 1e-09 m gives .* checkpoints over the .* m "
+                                          r"travelled \(at most 100,000\)"):
+        evaluate(drive / "run", drive / "truth.parquet", checkpoint_m=1e-9)
+
+
 def test_a_reference_outside_the_track_and_bad_arguments(drive, truth):
     late = write_reference(drive, "late.csv", {"t": truth["t"] + 1000.0, "x": truth["x"], "y": truth["y"]})
     with pytest.raises(KalnavError, match=r"late.csv: no valid reference row inside the track's span 0 to 90 s \(0 "

@@ -361,6 +361,9 @@ def test_bad_format_is_a_usage_error(run_dir, tmp_path):
     result = invoke("plot", run_dir, "--ellipse-probability", "1.5", "--out", out)
     assert result.exit_code == 2
     assert "Invalid value for '--ellipse-probability': 1.5 is not in the range 0.0<x<1.0." in result.output
+    result = invoke("plot", run_dir, "--ellipse-every", "inf", "--out", out)
+    assert result.exit_code == 1
+    assert "ellipse spacing (--ellipse-every) must be a finite distance > 0 m, got inf" in result.output
     assert not out.exists()  # refused before anything is drawn
 
 

@@ -12,6 +12,7 @@ Figures (file stem: content):
 - with truth, ``errors`` (state errors with +-2 sigma) and ``nees``.
 """
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -220,8 +221,8 @@ def make_plots(run_dir, truth=None, out_dir=None, fmt="png", probability=0.95, e
         raise KalnavError(f"unknown figure format {fmt!r} (supported: {', '.join(SAVE_METADATA)})")
     if not 0.0 < probability < 1.0:
         raise KalnavError(f"ellipse probability must be in (0, 1), got {probability:g}")
-    if every_m is not None and not every_m > 0.0:
-        raise KalnavError(f"ellipse spacing must be > 0 m, got {every_m:g}")
+    if every_m is not None and not 0.0 < every_m < math.inf:
+        raise KalnavError(f"ellipse spacing (--ellipse-every) must be a finite distance > 0 m, got {every_m:g}")
     run = load_run(run_dir, truth)
     out_dir = Path(run_dir) / PLOT_DIR if out_dir is None else Path(out_dir)
     check_output_folder(out_dir, force, run.sources)  # refuse before drawing, not after

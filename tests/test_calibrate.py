@@ -17,7 +17,7 @@ from kalnav_cli.calibration.estimates import undetermined
 from kalnav_cli.cli.main import cli
 from kalnav_cli.config import DEFAULT_CONFIG_PATH, load_config
 from kalnav_cli.errors import OutputError
-from kalnav_cli.io.writers import write_run
+from kalnav_cli.io.writers import read_table, write_run, write_table
 from kalnav_cli.pipeline import replay
 from kalnav_cli.plots.calibration import report_images
 from kalnav_cli.sim import simulate
@@ -120,6 +120,13 @@ def test_cli_warns_writes_the_report_and_refuses_an_input_as_out(drive, tmp_path
     assert refused.exit_code == 1
     assert refused.stderr == (f"kalnav: error: {tmp_path / 'c.toml'}: is an input ({tmp_path / 'c.toml'}); "
                               "the calibrated config is never written over an input\n")
+
+
+def test_a_log_too_short_to_align_determines_nothing_and_says_so(drive, tmp_path):
+    log = read_table(drive["log"]).head(5)
+    write_table(tmp_path / "tiny.parquet", {name: log[name].to_numpy() for name in log.columns}, "parquet")
+    run = calibrate([tmp_path / "tiny.parquet"], load_config(), augmented=False)
+    assert run.calibration.estimates and not any(e.determined for e in run.calibration.estimates)
 
 
 def test_the_report_folder_may_not_hold_an_input_or_the_calibrated_config(drive, tmp_path):

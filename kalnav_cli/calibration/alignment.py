@@ -75,8 +75,11 @@ def align(t_fix, xy_fix, dr: DeadReckoning, lever_arm_m, window_s: float, min_fi
     """Align ``dr`` to fixes ``(t_fix (n,), xy_fix (n, 2))`` in windows of ``window_s`` seconds.
 
     A window is used when it holds ``min_fixes`` fixes on the track and the vehicle travels
-    MIN_WINDOW_DISTANCE_M in it. Returns None when no window is usable.
+    MIN_WINDOW_DISTANCE_M in it. Returns None when no window is usable (also when the dead
+    reckoning has fewer than two samples, or there are no fixes: a log too short to align).
     """
+    if dr.t.size < 2 or t_fix.size == 0:
+        return None
     window = np.floor((t_fix - t_fix.min(initial=0.0)) / window_s).astype(np.int64) if np.isfinite(window_s) \
         else np.zeros(len(t_fix), dtype=np.int64)
     fits, pieces = [], []

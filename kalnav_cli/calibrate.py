@@ -40,7 +40,7 @@ from kalnav_cli.io.writers import write_run, write_text_atomically
 from kalnav_cli.run_folder import read_truth
 from kalnav_cli.models.correction import deviation
 from kalnav_cli.models.dispatch import MODEL_MODULES
-from kalnav_cli.pipeline import build_sensor_table, read_replay_logs, replay
+from kalnav_cli.pipeline import build_sensor_table, input_files, read_replay_logs, replay
 
 _DEG = 180.0 / math.pi
 
@@ -415,7 +415,7 @@ def write_calibrated_config(run: CalibrationRun, out_path, force=False, protecte
         A calibrated value outside its key's range (the message names the key).
     """
     out = Path(out_path)
-    inputs = calibration_inputs(run.log_paths, run.config.source, run.reference_path) + list(protected)
+    inputs = input_files(run.log_paths, run.config.source, run.reference_path) + list(protected)
     for path in inputs:
         if out.exists() and Path(path).exists() and os.path.samefile(out, path):
             raise OutputError(f"{out}: is an input ({path}); the calibrated config is never written over an input")
@@ -477,19 +477,9 @@ def write_report(run: CalibrationRun, report_dir, images: dict, force=False, pro
     """report.md and the PNG ``images`` (file name -> PNG bytes, drawn from :attr:`CalibrationRun.figures`
     and the filter pass by :func:`kalnav_cli.plots.calibration.report_images`) into ``report_dir``
     (:func:`~kalnav_cli.io.write_run`: atomic, an existing non-empty folder only with ``force``,
-    never one that is or holds an input of the run, :func:`calibration_inputs`, or a file of
+    never one that is or holds an input of the run, :func:`~kalnav_cli.pipeline.input_files`, or a file of
     ``protected``: the calibrated config)."""
     documents = {"report.md": report_markdown(run, tuple(images)), **images}
-    inputs = calibration_inputs(run.log_paths, run.config.source, run.reference_path) + list(protected)
+    inputs = input_files(run.log_paths, run.config.source, run.reference_path) + list(protected)
     return write_run(report_dir, {}, documents, force=force, input_paths=inputs)
 
-
-def calibration_inputs(log_paths, config_source, reference_path) -> list:
-    """The files a calibration reads: the logs, the config file (not the built-in default) and
-    the reference table."""
-    inputs = [Path(path) for path in log_paths]
-    if Path(config_source).is_file():
-        inputs.append(Path(config_source))
-    if reference_path:
-        inputs.append(Path(reference_path))
-    return inputs

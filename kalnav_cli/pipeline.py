@@ -468,13 +468,18 @@ def check_gaps(event_t, order, log, output_step_s):
 
 def replay_inputs(log_paths, config) -> list:
     """Every file and folder a replay reads, which its run folder may neither be nor hold: the
-    logs, the config file (not the built-in default) and a reference run folder
-    (``filter.reference``)."""
+    logs, the config file and a reference run folder (``filter.reference``), :func:`input_files`."""
+    return input_files(log_paths, config.source, None if config.filter.reference == DEAD_RECKONED
+                       else config.filter.reference)
+
+
+def input_files(log_paths, config_source, reference=None) -> list:
+    """The logs, the config file (not the built-in default) and a reference (a table or a run
+    folder; None or absent: none), as paths: what an output may neither be nor hold."""
     inputs = [Path(path) for path in log_paths]
-    if Path(config.source).is_file():
-        inputs.append(Path(config.source))
-    if config.filter.reference != DEAD_RECKONED and Path(config.filter.reference).exists():
-        inputs.append(Path(config.filter.reference))
+    for path in (config_source, reference):
+        if path is not None and Path(path).exists():
+            inputs.append(Path(path))
     return inputs
 
 

@@ -28,15 +28,16 @@ def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, aug
     its sigma and method. What the logs cannot determine is reported, not written. The augmented
     filter's estimates (calibration states, seed 5) are reported beside the fits."""
     from kalnav_cli.calibrate import calibrate as run_calibration
-    from kalnav_cli.calibrate import calibration_inputs, write_calibrated_config, write_report
+    from kalnav_cli.calibrate import write_calibrated_config, write_report
     from kalnav_cli.io.writers import check_output_folder
+    from kalnav_cli.pipeline import input_files
     from kalnav_cli.config import load_config
 
     window = {} if odometry_window_s is None else {"odometry_window_s": odometry_window_s}
     config = load_config(config_path)
     if report_dir:
         # refused before the fits, not after them, and before the config is written
-        check_output_folder(report_dir, force, calibration_inputs(logs, config.source, reference_path) + [out_path])
+        check_output_folder(report_dir, force, input_files(logs, config.source, reference_path) + [out_path])
     if augmented:
         note_first_compile("kalnav calibrate")
     run = run_calibration(logs, config, reference_path, sort=sort, augmented=augmented, **window)

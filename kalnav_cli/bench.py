@@ -142,9 +142,7 @@ def time_arithmetic(log_path, config_path, passes: int = 3):
     number of spans the whole filter predicted."""
     arguments = prepare_replay([log_path], load_config(config_path)).loop_arguments
     parts = {"whole_s": WHOLE, "predictions_s": PREDICTIONS, "updates_s": UPDATES}
-    spans = run_arithmetic(arguments, WHOLE)[2]
-    for part in parts.values():
-        run_arithmetic(arguments, part)
+    spans = {part: run_arithmetic(arguments, part)[2] for part in parts.values()}[WHOLE]
     seconds = {name: [] for name in parts}
     for _ in range(passes):
         for name, part in parts.items():

@@ -158,7 +158,8 @@ def process_noise_density(config: Config) -> np.ndarray:
             pn.sigma_step_s,
         )
     if not np.all(np.isfinite(q)):
-        raise ConfigError(f"{config.source}: process_noise: a_max_mps2 = {pn.a_max_mps2:g}, omega_max_degps = "
+        source = config.source_of(*(("process_noise", key) for key in ("a_max_mps2", "omega_max_degps", "tau_s")))
+        raise ConfigError(f"{source}: process_noise: a_max_mps2 = {pn.a_max_mps2:g}, omega_max_degps = "
                           f"{pn.omega_max_degps:g}, tau_s = {pn.tau_s:g} give an infinite noise density; "
                           f"the bounds are physical rates, a few m/s^2 and deg/s")
     return q
@@ -299,7 +300,7 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
     state (``filter.init``) and noise."""
     sensors = build_sensor_table(config)
     if not sensors.names:
-        raise KalnavError(f"{config.source}: no sensors are configured")
+        raise KalnavError(f"{config.source_of(('sensors',))}: no sensors are configured")
     read = read_replay_logs(log_paths, config, sort) if read is None else read
     log, nav_frame, low_quality = read.log, read.nav_frame, read.low_quality
     # no reference left here to the file-order readings, which are dropped below once in event
@@ -347,7 +348,8 @@ def prepare_replay(log_paths, config: Config, sort=False, alterations=NO_ALTERAT
     zupt_speed = [config.sensors[name].params.get("zupt_speed_mps", np.nan) for name in sensors.names]
     augmentation = build_augmentation(config.sensors, sensors.names)
     if augmentation.states and config.filter.mode == "lkf":
-        raise ConfigError(f"{config.source}: filter.mode: the linearised filter (lkf) has no calibration states; "
+        source = config.source_of(("filter", "mode"), *(("sensors", name, "states") for name in config.sensors))
+        raise ConfigError(f"{source}: filter.mode: the linearised filter (lkf) has no calibration states; "
                           f"remove the [sensors.<name>.states] tables ({', '.join(augmentation.names)}) or use ekf")
     x0, P0 = augmentation.extend(init.x0, init.P0)
     reset_variance = np.concatenate([np.diag(initial_state(config)[1]), np.diag(augmentation.P0)])

@@ -361,9 +361,23 @@ BAD_CASES = [
     ),
     pytest.param(
         GOOD, ["log.csv", "--set", "process_noise.a_max_mps2=1e300"], 1,
-        ["<built-in default>: process_noise: a_max_mps2 = 1e+300, omega_max_degps = 15, tau_s = 0.7 give an "
+        ["--set: process_noise: a_max_mps2 = 1e+300, omega_max_degps = 15, tau_s = 0.7 give an "
          "infinite noise density; the bounds are physical rates, a few m/s^2 and deg/s"],
         id="process-noise-overflows",
+    ),
+    pytest.param(
+        {**GOOD, "pn.toml": DEFAULT_CONFIG_PATH.read_text(encoding="utf-8").replace("a_max_mps2 = 1.0",
+                                                                                   "a_max_mps2 = 1e300")},
+        ["log.csv", "--config", "pn.toml"], 1,
+        ["pn.toml: process_noise: a_max_mps2 = 1e+300, omega_max_degps = 15, tau_s = 0.7 give an infinite noise "
+         "density; the bounds are physical rates, a few m/s^2 and deg/s"],
+        id="process-noise-overflows-in-the-file",
+    ),
+    pytest.param(
+        GOOD, ["log.csv", "--set", "vehicle.wheelbase_m=3", "--set", "vehicle.wheelbase_m=2"], 1,
+        ["--set: vehicle.wheelbase_m: given twice ('vehicle.wheelbase_m=3' and 'vehicle.wheelbase_m=2'); "
+         "give each key once"],
+        id="set-twice",
     ),
     pytest.param(
         GOOD, ["log.csv", "--set", "vehicel.wheelbase_m=3"], 1,

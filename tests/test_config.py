@@ -275,9 +275,27 @@ def test_overrides_parse_toml_values_and_bare_strings(tmp_path):
     assert file_cfg.sensors["enc"].params["scale_factor"] == 0.03
 
 
-def test_later_overrides_win():
-    cfg = load_config(None, ["vehicle.wheelbase_m=2", "vehicle.wheelbase_m=3"])
-    assert cfg.vehicle.wheelbase_m == 3.0
+def test_a_key_set_twice_is_an_error_naming_both():
+    assert config_error(None, ["vehicle.wheelbase_m=2", "sensors.gps.gate=false", "vehicle.wheelbase_m = 3"]) == (
+        "--set: vehicle.wheelbase_m: given twice ('vehicle.wheelbase_m=2' and 'vehicle.wheelbase_m = 3'); "
+        "give each key once")
+    # the same key spelled with quotes is the same key
+    assert "given twice" in config_error(None, ["vehicle.wheelbase_m=2", '"vehicle".wheelbase_m=3'])
+
+
+def test_a_table_and_a_key_inside_it_may_both_be_set():
+    cfg = load_config(None, ["sensors.g2={type = \"gps\"}", "sensors.g2.sigma_m=[2, 2, 4]"])
+    assert cfg.sensors["g2"].params["sigma_m"] == (2.0, 2.0, 4.0)
+    assert cfg.overridden == (("sensors", "g2"), ("sensors", "g2", "sigma_m"))
+
+
+def test_source_of_names_set_for_overridden_keys_their_tables_and_keys_inside():
+    cfg = load_config(None, ["process_noise.tau_s=0.5", "sensors.gps={type = \"gps\"}"])
+    assert cfg.source_of(("process_noise", "tau_s")) == "--set"
+    assert cfg.source_of(("process_noise",)) == "--set"
+    assert cfg.source_of(("sensors", "gps", "sigma_m")) == "--set"
+    assert cfg.source_of(("process_noise", "a_max_mps2"), ("vehicle",)) == "<built-in default>"
+    assert load_config(None).source_of(("process_noise", "tau_s")) == "<built-in default>"
 
 
 @pytest.mark.parametrize("override, message", [

@@ -5,7 +5,7 @@ import os
 import tomllib
 from pathlib import Path
 
-from kalnav_cli.config.model import Config
+from kalnav_cli.config.model import OVERRIDE_SOURCE, Config
 from kalnav_cli.config.toml_text import key_path
 from kalnav_cli.config.validate import build_config, describe
 from kalnav_cli.errors import ConfigError
@@ -15,9 +15,6 @@ DEFAULT_CONFIG_PATH = Path(__file__).with_name("default.toml")
 
 #: ``Config.source`` of the built-in default.
 BUILTIN_SOURCE = "<built-in default>"
-
-#: Source named in errors caused by an override.
-OVERRIDE_SOURCE = "--set"
 
 
 def load_config(path=None, overrides=()) -> Config:
@@ -37,13 +34,15 @@ def load_config(path=None, overrides=()) -> Config:
     Returns
     -------
     Config
-        ``source`` is the path as given, or ``"<built-in default>"``.
+        ``source`` is the path as given, or ``"<built-in default>"``; ``overridden`` holds the
+        overrides' key paths.
 
     Raises
     ------
     ConfigError
         ``"<source>: <key.path>: <problem>"``; errors of the file name the file, errors that
-        appear only after the overrides are applied name ``--set``.
+        appear only after the overrides are applied name ``--set``, and so does a key path given
+        twice.
     """
     source = BUILTIN_SOURCE if path is None else os.fspath(path)
     document = read_toml(DEFAULT_CONFIG_PATH if path is None else path, source)
@@ -51,9 +50,14 @@ def load_config(path=None, overrides=()) -> Config:
     overrides = tuple(overrides)
     if not overrides:
         return config
+    given = {}
     for text in overrides:
-        apply_override(document, text)
-    return dataclasses.replace(build_config(document, OVERRIDE_SOURCE), source=source)
+        parts = apply_override(document, text)
+        if parts in given:
+            raise ConfigError(f"{OVERRIDE_SOURCE}: {key_path(parts)}: given twice ({given[parts]!r} and "
+                              f"{text!r}); give each key once")
+        given[parts] = text
+    return dataclasses.replace(build_config(document, OVERRIDE_SOURCE), source=source, overridden=tuple(given))
 
 
 def read_toml(path, source: str) -> dict:
@@ -70,8 +74,9 @@ def read_toml(path, source: str) -> dict:
         raise ConfigError(f"{source}: invalid TOML: {exc}") from exc
 
 
-def apply_override(document: dict, text: str) -> None:
-    """Set the key of one ``"key.path=value"`` string in ``document`` (in place)."""
+def apply_override(document: dict, text: str) -> tuple:
+    """Set the key of one ``"key.path=value"`` string in ``document`` (in place); returns the key
+    path as a tuple of names."""
     key, equals, value = text.partition("=")
     if not equals:
         raise ConfigError(f"{OVERRIDE_SOURCE}: {text!r}: expected key.path=value")
@@ -83,6 +88,7 @@ def apply_override(document: dict, text: str) -> None:
             raise ConfigError(f"{OVERRIDE_SOURCE}: {key_path(parts[:depth])}: cannot set "
                               f"{key_path(parts)} inside {describe(node)}")
     node[parts[-1]] = _parse_value(value)
+    return parts
 
 
 def _parse_key(key: str) -> tuple:

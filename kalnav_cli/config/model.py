@@ -16,6 +16,9 @@ _BANNER = (
     "Effective kalnav configuration, every default filled in (written by kalnav_cli.config).",
 )
 
+#: Source named in errors caused by an override.
+OVERRIDE_SOURCE = "--set"
+
 
 @dataclass(frozen=True)
 class InitialConfig:
@@ -228,7 +231,7 @@ class InputConfig:
 class Config:
     """The whole validated configuration.
 
-    Equality compares the effective configuration only, not ``source``.
+    Equality compares the effective configuration only, not ``source`` or ``overridden``.
 
     Attributes
     ----------
@@ -244,6 +247,8 @@ class Config:
         Thresholds of the health verdict.
     nav_frame : NavFrameConfig
         The nav frame of georeferenced gps fixes.
+    overridden : tuple of tuple of str
+        The key paths set by ``--set`` overrides, in the order given.
     """
 
     source: str = field(compare=False)
@@ -254,6 +259,19 @@ class Config:
     inputs: Mapping
     health: HealthConfig
     nav_frame: NavFrameConfig
+    overridden: tuple = field(default=(), compare=False)
+
+    def source_of(self, *key_paths) -> str:
+        """What an error about the keys ``key_paths`` (tuples of names) names as its source.
+
+        ``--set`` when an override set one of them, a table holding one, or a key inside one;
+        else :attr:`source`.
+        """
+        for key in key_paths:
+            for done in self.overridden:
+                if done[:len(key)] == key or key[:len(done)] == done:
+                    return OVERRIDE_SOURCE
+        return self.source
 
     def to_dict(self) -> dict:
         """The effective configuration as a nested plain dict in a fixed key order."""

@@ -90,13 +90,13 @@ def evaluate(run_dir, reference_path, window=None, probability=0.95, checkpoint_
         score.
     """
     if not 0.0 < probability < 1.0:
-        raise KalnavError(f"probability: expected a value in (0, 1), got {probability}")
+        raise KalnavError(f"probability (--probability): expected a value in (0, 1), got {probability}")
     if not (np.isfinite(checkpoint_m) and checkpoint_m > 0.0):
-        raise KalnavError(f"checkpoint_m: expected a distance > 0 m, got {checkpoint_m}")
+        raise KalnavError(f"checkpoint_m (--checkpoint-m): expected a distance > 0 m, got {checkpoint_m}")
     if not np.isfinite(time_offset_s):
-        raise KalnavError(f"time_offset_s: expected a finite offset in s, got {time_offset_s}")
+        raise KalnavError(f"time_offset_s (--time-offset): expected a finite offset in s, got {time_offset_s}")
     if window is not None and not (np.all(np.isfinite(window)) and window[0] <= window[1]):
-        raise KalnavError(f"window: expected (t0, t1) with t0 <= t1, both finite, got {tuple(window)}")
+        raise KalnavError(f"window (--window): expected (t0, t1) with t0 <= t1, both finite, got {tuple(window)}")
     run = load_run(run_dir)
     reference_path = Path(reference_path)
     t_ref, r_ref, valid, coordinates = read_reference(reference_path, run.manifest.get("nav_frame"))

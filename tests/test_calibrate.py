@@ -276,4 +276,4 @@ def test_the_odometry_window_option_states_the_fits_default_and_refuses_a_bad_wi
     result = CliRunner().invoke(cli, ["calibrate", str(log), "--out", str(tmp_path / "c.toml"),
                                       "--odometry-window-s", "0", "--no-filter"])
     assert result.exit_code == 1
-    assert "odometry window 0 s: must be positive" in result.output
+    assert "odometry_window_s (--odometry-window-s): must be > 0 s, got 0" in result.output

@@ -349,7 +349,7 @@ def test_the_odometry_window_is_a_parameter_of_the_fit():
     assert long.data["windows"] == 5 and gyro_free().get("encoder", "scale_error").data["windows"] == 10
     assert abs(long.value - TRUTH[("encoder", "scale_error")]) <= min(TOLERANCE[("encoder", "scale_error")],
                                                                       3.0 * long.sigma)
-    with pytest.raises(KalnavError, match=r"^odometry window 0 s: must be positive$"):
+    with pytest.raises(KalnavError, match=r"^odometry_window_s \(--odometry-window-s\): must be > 0 s, got 0$"):
         calibrate_readings(readings, SENSORS, WHEELBASE_M, odometry_window_s=0.0)
 
 

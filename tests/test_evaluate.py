@@ -270,13 +270,13 @@ def test_a_reference_outside_the_track_and_bad_arguments(drive, truth):
     with pytest.raises(KalnavError, match=r"late.csv: no valid reference row inside the track's span 0 to 90 s \(0 "
                                           r"invalid, 0 outside the window, 1801 outside the span\)$"):
         evaluate(drive / "run", late)
-    with pytest.raises(KalnavError, match=r"^probability: expected a value in \(0, 1\), got 1.0$"):
+    with pytest.raises(KalnavError, match=r"^probability \(--probability\): expected a value in \(0, 1\), got 1.0$"):
         evaluate(drive / "run", drive / "truth.parquet", probability=1.0)
-    with pytest.raises(KalnavError, match=r"^window: expected \(t0, t1\) with t0 <= t1, both finite, got \(5, 1\)$"):
+    with pytest.raises(KalnavError, match=r"^window \(--window\): expected \(t0, t1\) with t0 <= t1, both finite, got \(5, 1\)$"):
         evaluate(drive / "run", drive / "truth.parquet", window=(5, 1))
     with pytest.raises(KalnavError, match="no such reference file"):
         evaluate(drive / "run", drive / "missing.csv")
-    with pytest.raises(KalnavError, match=r"^time_offset_s: expected a finite offset in s, got nan$"):
+    with pytest.raises(KalnavError, match=r"^time_offset_s \(--time-offset\): expected a finite offset in s, got nan$"):
         evaluate(drive / "run", drive / "truth.parquet", time_offset_s=math.nan)
 
 

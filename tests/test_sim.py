@@ -387,5 +387,5 @@ def test_unknown_sensor_and_scenario_and_bad_seed_are_rejected():
     with pytest.raises(ModelError, match=r"unknown scenario 'rural' \(known: bench, calibration, clean, hilly, poor_heading, urban\)"):
         simulate("rural", 1)
     for seed in (-1, 1.5, True, "1"):
-        with pytest.raises(ModelError, match="seed: expected an integer >= 0"):
+        with pytest.raises(ModelError, match=r"seed \(--seed\): expected an integer >= 0"):
             simulate("clean", seed)

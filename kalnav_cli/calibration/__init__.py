@@ -137,7 +137,7 @@ def calibrate_readings(readings: dict, sensors: dict, wheelbase_m: float, refere
         An unknown sensor type.
     """
     if not odometry_window_s > 0:
-        raise KalnavError(f"odometry window {odometry_window_s:g} s: must be positive")
+        raise KalnavError(f"odometry_window_s (--odometry-window-s): must be > 0 s, got {odometry_window_s:g}")
     signals = _Signals(_checked(readings, sensors), sensors, reference, wheelbase_m, odometry_window_s, imu or {})
     estimates = tuple(estimate for name in sensors for estimate in signals.fit(name))
     return Calibration(estimates, signals.fitted)

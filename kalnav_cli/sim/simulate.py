@@ -65,7 +65,7 @@ def simulate(scenario, seed: int) -> SimResult:
     if not isinstance(scenario, Scenario):
         raise ModelError(f"scenario: expected a scenario name or a Scenario, got {type(scenario).__name__}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ModelError(f"seed: expected an integer >= 0, got {seed!r}")
+        raise ModelError(f"seed (--seed): expected an integer >= 0, got {seed!r}")
 
     truth = truth_on_grid(scenario)
     rng = np.random.default_rng(int(seed))

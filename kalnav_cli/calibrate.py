@@ -395,6 +395,17 @@ def _header(run: CalibrationRun) -> list:
                                                 or [""])]
 
 
+def check_config_output(out_path, input_paths, force=False):
+    """Raise :class:`OutputError` if :func:`write_calibrated_config` would refuse ``out_path``: it
+    is one of ``input_paths``, or exists and ``force`` is not set."""
+    out = Path(out_path)
+    for path in input_paths:
+        if out.exists() and Path(path).exists() and os.path.samefile(out, path):
+            raise OutputError(f"{out}: is an input ({path}); the calibrated config is never written over an input")
+    if out.exists() and not force:
+        raise OutputError(f"{out}: exists (use --force to replace it)")
+
+
 def write_calibrated_config(run: CalibrationRun, out_path, force=False, protected=()) -> Path:
     """Write the calibrated config (:func:`calibrated_document`) atomically.
 
@@ -415,12 +426,8 @@ def write_calibrated_config(run: CalibrationRun, out_path, force=False, protecte
         A calibrated value outside its key's range (the message names the key).
     """
     out = Path(out_path)
-    inputs = input_files(run.log_paths, run.config.source, run.reference_path) + list(protected)
-    for path in inputs:
-        if out.exists() and Path(path).exists() and os.path.samefile(out, path):
-            raise OutputError(f"{out}: is an input ({path}); the calibrated config is never written over an input")
-    if out.exists() and not force:
-        raise OutputError(f"{out}: exists (use --force to replace it)")
+    check_config_output(out, input_files(run.log_paths, run.config.source, run.reference_path) + list(protected),
+                        force)
     document, comments, header = calibrated_document(run)
     text = dump_toml(document, lambda parts: comments.get(parts, ()), header)
     try:

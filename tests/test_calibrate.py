@@ -266,6 +266,18 @@ def test_the_logs_are_read_once_and_the_filter_replays_what_the_fits_read(drive,
         np.testing.assert_array_equal(run.filter.tracks[name][1], sigma)
 
 
+def test_an_existing_out_is_refused_before_the_fits(drive, tmp_path, monkeypatch):
+    import kalnav_cli.calibrate as calibrate_module
+
+    monkeypatch.setattr(calibrate_module, "calibrate", lambda *a, **k: pytest.fail("the fits ran"))
+    out = tmp_path / "c.toml"
+    out.write_text("# mine\n")
+    result = CliRunner().invoke(cli, ["calibrate", str(drive["log"]), "--out", str(out), "--report", str(tmp_path / "r")],
+                                prog_name="kalnav")
+    assert (result.exit_code, result.stderr) == (1, f"kalnav: error: {out}: exists (use --force to replace it)\n")
+    assert out.read_text() == "# mine\n" and not (tmp_path / "r").exists()
+
+
 def test_the_odometry_window_option_states_the_fits_default_and_refuses_a_bad_window(tmp_path):
     from kalnav_cli.calibration.observability import ODOMETRY_WINDOW_S
 

@@ -881,6 +881,26 @@ def test_a_termination_signal_unwinds_the_command_and_leaves_no_staging_folder(t
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_termination_during_held_writes_waits_for_both(tmp_path):
+    # calibrate writes its config and its report under signals_held: a SIGTERM between the two
+    # writes takes effect after the second
+    probe = ("import os, signal, sys\nimport kalnav_cli.cli.main as m\n"
+             "from kalnav_cli.cli.options import signals_held\n"
+             "from kalnav_cli.io.writers import write_text_atomically\n"
+             "sys.argv = ['kalnav', 'write-two']\n"
+             "@m.cli.command('write-two')\ndef two():\n"
+             "    with signals_held():\n"
+             "        write_text_atomically('first.txt', 'a')\n"
+             "        os.kill(os.getpid(), signal.SIGTERM)\n"
+             "        write_text_atomically('second.txt', 'b')\n"
+             "    write_text_atomically('after.txt', 'c')\n"
+             "m.main()\n")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=False,
+                          cwd=tmp_path)
+    assert (done.returncode, done.stderr) == (128 + 15, "kalnav: terminated\n")
+    assert sorted(path.name for path in tmp_path.iterdir()) == ["first.txt", "second.txt"]
+
+
 def test_simulate_unknown_scenario_names_the_known_ones(in_tmp):
     result = invoke(["simulate", "--scenario", "motorway", "--out", "sim"], code=2)
     known = ", ".join(sorted(SCENARIOS))

@@ -3,7 +3,7 @@ logs, written as a new config (and ``--report DIR``)."""
 
 import click
 
-from kalnav_cli.cli.options import config_option, note_first_compile
+from kalnav_cli.cli.options import config_option, note_first_compile, signals_held
 
 
 @click.command()
@@ -28,20 +28,21 @@ def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, aug
     its sigma and method. What the logs cannot determine is reported, not written. The augmented
     filter's estimates (calibration states, seed 5) are reported beside the fits."""
     from kalnav_cli.calibrate import calibrate as run_calibration
-    from kalnav_cli.calibrate import write_calibrated_config, write_report
+    from kalnav_cli.calibrate import check_config_output, write_calibrated_config, write_report
     from kalnav_cli.io.writers import check_output_folder
     from kalnav_cli.pipeline import input_files
     from kalnav_cli.config import load_config
 
     window = {} if odometry_window_s is None else {"odometry_window_s": odometry_window_s}
     config = load_config(config_path)
+    # both outputs are refused before the fits, not after them
+    inputs = input_files(logs, config.source, reference_path)
+    check_config_output(out_path, inputs, force)
     if report_dir:
-        # refused before the fits, not after them, and before the config is written
-        check_output_folder(report_dir, force, input_files(logs, config.source, reference_path) + [out_path])
+        check_output_folder(report_dir, force, inputs + [out_path])
     if augmented:
         note_first_compile("kalnav calibrate")
     run = run_calibration(logs, config, reference_path, sort=sort, augmented=augmented, **window)
-    path = write_calibrated_config(run, out_path, force=force)
     estimates = run.calibration.estimates
     determined = sum(e.determined for e in estimates)
     for warning in run.calibration.warnings:
@@ -53,10 +54,16 @@ def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, aug
             click.echo(f"kalnav calibrate: filter: {name} = {e['value']:.4g} +- {e['sigma']:.2g} {e['unit']}")
         for warning in Augmentation.warnings(run.filter.estimates):
             click.echo(f"kalnav calibrate: warning: filter: {warning}", err=True)
+    images = None
     if report_dir:
         from kalnav_cli.plots.calibration import report_images
 
         images = report_images(run.figures, run.filter)
-        report = write_report(run, report_dir, images, force=force, protected=(path,))
+    # the figures are drawn before anything is written, and an interrupt (Ctrl-C, SIGTERM) waits
+    # for both writes: it leaves both outputs or neither
+    with signals_held():
+        path = write_calibrated_config(run, out_path, force=force)
+        report = None if images is None else write_report(run, report_dir, images, force=force, protected=(path,))
+    if report is not None:
         click.echo(f"kalnav calibrate: report in {report}")
     click.echo(f"kalnav calibrate: {determined} of {len(estimates)} parameters determined; wrote {path}")

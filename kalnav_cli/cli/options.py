@@ -1,4 +1,7 @@
-"""Options shared by several commands, defined once."""
+"""Options shared by several commands, defined once, and the helpers their commands share."""
+
+import contextlib
+import signal
 
 import click
 
@@ -62,3 +65,23 @@ def note_first_compile(prog: str = "kalnav"):
         click.echo(f"{prog}: compiling the replay loop for this machine, once (about 1.5 minutes; "
                    f"cached in {CACHE_DIR})", err=True)
 
+
+
+@contextlib.contextmanager
+def signals_held():
+    """Hold SIGINT and SIGTERM back while the block runs: one that arrives meanwhile is raised
+    again, to its own handler, when the block ends. For the writes of outputs that belong
+    together (a calibrated config and its report): an interrupt stops the command before both
+    or after both, not between. (The handlers are swapped rather than the signals masked: a
+    mask holds only the main thread's, and pyarrow's and numba's threads would take them.)
+    Call it in the main thread."""
+    caught = []
+    previous = {signum: signal.signal(signum, lambda number, _frame: caught.append(number))
+                for signum in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        for signum in dict.fromkeys(caught):
+            signal.raise_signal(signum)

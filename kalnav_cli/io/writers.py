@@ -231,9 +231,11 @@ def write_text_atomically(path: Path, text: str) -> Path:
         with os.fdopen(os.open(staging, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666), "w", encoding="utf-8") as out:
             out.write(text)
         os.replace(staging, path)
-    except OSError as error:
+    except BaseException as error:  # an interrupt too leaves no staging file
         staging.unlink(missing_ok=True)
-        raise OutputError(f"{path}: cannot write: {error.strerror or error}") from None
+        if isinstance(error, OSError):
+            raise OutputError(f"{path}: cannot write: {error.strerror or error}") from None
+        raise
     return path
 
 

@@ -18,7 +18,6 @@ from kalnav_cli.config.schema import logged_fields as sensor_logged_fields
 from kalnav_cli.config.schema import quality_fields as sensor_quality_fields
 from kalnav_cli.errors import KalnavError, LogFormatError
 from kalnav_cli.geodesy.frames import NavFrame, ecef_to_geodetic, utm_to_geodetic, zone_exit_warning
-from kalnav_cli.io.tables import Where
 
 #: Columns :func:`geodetic_state_columns` adds to the states table.
 GEODETIC_STATE_COLUMNS = ("lat", "lon", "height")
@@ -75,7 +74,7 @@ def to_nav_frame(log, config: Config):
     warnings = []
     frame = _frame(log, settings, rows, geodetic, warnings)
     if frame is None and settings.write_geodetic:
-        raise KalnavError(f"{config.source}: nav_frame.write_geodetic: the run is not georeferenced "
+        raise KalnavError(f"{config.source_of(('nav_frame', 'write_geodetic'))}: nav_frame.write_geodetic: the run is not georeferenced "
                           "(no converted gps fix in the logs to put the first-fix origin at)")
     if not converted or frame is None:
         return dataclasses.replace(log, warnings=log.warnings + tuple(warnings)), frame
@@ -161,7 +160,7 @@ def _frame(log, settings, rows: dict, geodetic: dict, warnings: list):
     first = candidates[np.lexsort((index[candidates], log.t[index[candidates]]))[0]]
     origin_height = height[first]
     if np.isnan(origin_height):
-        warnings.append(f"nav frame: the first fix ({_where(log, index[first])}) has no height; the origin's height "
+        warnings.append(f"nav frame: the first fix ({log.where(index[first])}) has no height; the origin's height "
                         "is taken as 0 m (ellipsoid)")
         origin_height = 0.0
     return NavFrame.at(settings.kind, lat[first], lon[first], origin_height, settings.utm_zone or None)
@@ -205,11 +204,6 @@ def _to_nav(frame: NavFrame, values: np.ndarray, params) -> tuple:
     return frame.utm_to_nav(a, b, c, int(params["utm_zone"]), params["hemisphere"] == "south")
 
 
-def _where(log, event: int) -> str:
-    info = log.files[log.file_index[event]]
-    return Where(info.path, csv=info.format == "csv").row(int(log.row_index[event]))
-
-
 def _fail(log, event: int, name: str, problem: str):
-    raise LogFormatError(f"{_where(log, event)}: sensor {name!r}: {problem}")
+    raise LogFormatError(f"{log.where(event)}: sensor {name!r}: {problem}")
 

@@ -460,9 +460,8 @@ def check_gaps(event_t, order, log, output_step_s):
     a, b = order[i], order[i + 1]
     gap = event_t[i + 1] - event_t[i]
     raise LogFormatError(
-        f"{log.files[log.file_index[a]].path} row {log.row_index[a] + 1} (t = {event_t[i]:.6g} s) and "
-        f"{log.files[log.file_index[b]].path} row {log.row_index[b] + 1} (t = {event_t[i + 1]:.6g} s), "
-        f"consecutive readings, are {gap:.6g} s apart: {gap / output_step_s:.3g} state rows at the output step of "
+        f"{log.where(a)}, t = {event_t[i]:.6g} s, and {log.where(b)}, t = {event_t[i + 1]:.6g} s: "
+        f"consecutive readings {gap:.6g} s apart: {gap / output_step_s:.3g} state rows at the output step of "
         f"{output_step_s:g} s (at most {MAX_CHUNK_OUTPUT_ROWS:,} in a gap); check the time column's unit "
         f"(time_scale), the time offsets, or set a lower filter.output_rate_hz"
     )
@@ -498,8 +497,8 @@ def _run(prepared, config, command_line, progress, emit):
         e = prepared.order[out["status_event"]]
         raise KalnavError(
             f"the filter covariance became invalid (non-finite or negative variance) at t = {log.t[e]:.6f} s "
-            f"after a '{log.sensor_names[log.sensor[e]]}' reading from {log.files[log.file_index[e]].path} "
-            f"row {log.row_index[e] + 1}; check the process noise and the sensor sigmas"
+            f"after a '{log.sensor_names[log.sensor[e]]}' reading ({log.where(e)}); check the process noise and "
+            f"the sensor sigmas"
         )
     sink.close()
     summary = build_summary(sink.stats, sink.track, out, log, prepared.sensors)

@@ -127,9 +127,15 @@ def test_a_gap_the_replay_refuses_is_a_blocker(tmp_path):
     log = {k: np.asarray(v).copy() for k, v in clean_log().items()}
     late = log["t"] > 30.0
     log["t"] = np.where(late, log["t"] + 2e6, log["t"])  # a jump of 2e6 s in the logger's clock
-    result = audit_of(log, tmp_path)
+    result = audit_of(log, tmp_path, name="log.csv")
     gap = only(result, "time_gap", None)
     assert gap["level"] == "blocker" and gap["value"] == pytest.approx(2e6, rel=1e-3)
+    order = np.argsort(log["t"], kind="stable")
+    before, after = order[np.flatnonzero(~late[order])[-1]], order[np.flatnonzero(late[order])[0]]
+    path = tmp_path / "log.csv"
+    assert gap["message"].startswith(
+        f"readings {log['t'][after] - log['t'][before]:.6g} s apart ({path}: row {before + 1} (line {before + 2}), "
+        f"t = {log['t'][before]:.6g} s, and {path}: row {after + 1} (line {after + 2}), t = {log['t'][after]:.6g} s): ")
     assert gap["message"].endswith("over the 1,000,000 a replay takes in a gap (a time column in another unit, a "
                                    "jump in a clock, a time offset): replay refuses the log")
 

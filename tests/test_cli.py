@@ -416,10 +416,17 @@ BAD_CASES = [
     ),
     pytest.param(
         {"jump.csv": long_csv(tiny_rows() + [(1e9, "encoder", {"v": 1.0})])}, ["jump.csv"], 1,
-        ["jump.csv row 54 (t = 2.9 s) and jump.csv row 55 (t = 1e+09 s), consecutive readings, are 1e+09 s apart: "
+        ["jump.csv: row 54 (line 55), t = 2.9 s, and jump.csv: row 55 (line 56), t = 1e+09 s: consecutive readings "
+         "1e+09 s apart: "
          "1e+10 state rows at the output step of 0.1 s (at most 1,000,000 in a gap); check the time column's unit "
          "(time_scale), the time offsets, or set a lower filter.output_rate_hz"],
         id="time-jump-too-long-for-the-output-rows",
+    ),
+    pytest.param(
+        GOOD, ["log.csv", "--set", "process_noise.a_max_mps2=1e100"], 1,
+        ["the filter covariance became invalid (non-finite or negative variance) at t = ",
+         " reading (log.csv: row ", "; check the process noise and the sensor sigmas"],
+        id="covariance-overflows",
     ),
     pytest.param(
         GOOD, [], 2,

@@ -7,7 +7,7 @@ inputs) and returns a JSON-ready dict; :func:`audit_markdown` renders it. Findin
 evidence), ranked blocker > warning > info, then by sensor name, then by time.
 
 The checks and their thresholds (module constants, listed in the result's ``thresholds``):
-:mod:`~kalnav_cli.audit.timing` (presence, rate, gap, time_backwards, duplicates,
+:mod:`~kalnav_cli.audit.timing` (presence, rate, gap, time_backwards, time_gap, duplicates,
 repeated_time, absent, stuck), :mod:`~kalnav_cli.audit.motion` (clock_skew, yaw_rate,
 yaw_step, stationary), :mod:`~kalnav_cli.audit.positions` (position_jump) and
 :mod:`~kalnav_cli.audit.quality` (quality: readings marked low_quality). A file that

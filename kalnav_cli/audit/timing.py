@@ -11,6 +11,9 @@
 ``time_backwards``
     Rows of a file earlier than a row above them: blocker with the row numbers (replay refuses
     the file unless ``--sort``; the other checks see the rows sorted, as ``--sort`` replays them).
+``time_gap``
+    Two consecutive readings of all the configured sensors so far apart that the replay refuses
+    the gap (over 10^6 state rows at the output step): blocker naming both readings' rows.
 ``duplicates``
     Exact duplicate rows: warning with the count (replay ledgers them as ``duplicate``).
 ``repeated_time``
@@ -50,21 +53,28 @@ def timing_findings(audit) -> list:
 
 
 def replay_gap_findings(audit, config) -> list:
-    """A blocker where the replay refuses the log: two consecutive readings (all sensors, with
-    their time offsets) so far apart that the gap needs more state rows at the output step than
-    one compiled call records (:data:`~kalnav_cli.replay.engine.MAX_CHUNK_OUTPUT_ROWS`)."""
-    times = [stream.t + config.sensors[name].time_offset_s for name, stream in audit.streams.items() if stream.rows]
-    if not times:
+    """A blocker where the replay refuses the log: two consecutive readings (of the configured
+    sensors, with their time offsets) so far apart that the gap needs more state rows at the
+    output step than one compiled call records (:data:`~kalnav_cli.replay.engine.MAX_CHUNK_OUTPUT_ROWS`).
+    The message names both readings' files and rows."""
+    log = audit.log
+    offset = np.array([config.sensors[name].time_offset_s if name in config.sensors else np.nan
+                       for name in log.sensor_names])
+    t_all = log.t + offset[log.sensor]
+    configured = np.flatnonzero(np.isfinite(t_all))
+    if not configured.size:
         return []
-    t = np.sort(np.concatenate(times))
+    order = configured[np.argsort(t_all[configured], kind="stable")]
+    t = t_all[order]
     i = largest_gap(t)
     step = config.filter.output_step_s
     gap = float(t[i + 1] - t[i]) if i >= 0 else 0.0
     if gap / step <= MAX_CHUNK_OUTPUT_ROWS:
         return []
-    message = (f"readings {gap:.6g} s apart, from {t[i]:.6g} to {t[i + 1]:.6g} s: {gap / step:.3g} state rows at the "
-               f"output step of {step:g} s, over the {MAX_CHUNK_OUTPUT_ROWS:,} a replay takes in a gap (a time "
-               f"column in another unit, a jump in a clock, a time offset): replay refuses the log")
+    message = (f"readings {gap:.6g} s apart ({log.where(order[i])}, t = {t[i]:.6g} s, and {log.where(order[i + 1])}, "
+               f"t = {t[i + 1]:.6g} s): {gap / step:.3g} state rows at the output step of {step:g} s, over the "
+               f"{MAX_CHUNK_OUTPUT_ROWS:,} a replay takes in a gap (a time column in another unit, a jump in a "
+               f"clock, a time offset): replay refuses the log")
     return [finding("blocker", None, "time_gap", message, value=gap, limit=MAX_CHUNK_OUTPUT_ROWS * step,
                     t_s=float(t[i]))]
 

@@ -108,6 +108,11 @@ class LogData:
     silent_sensors: tuple
     ignored_columns: dict
 
+    def where(self, event: int) -> str:
+        """Where event ``event`` was read: ``'log.csv: row 12 (line 13)'`` (:class:`~kalnav_cli.io.tables.Where`)."""
+        info = self.files[self.file_index[event]]
+        return Where(info.path, csv=info.format == "csv").row(int(self.row_index[event]))
+
 
 def read_logs(paths, sensor_fields: dict, inputs=(), sort: bool = False, quality_fields=None) -> LogData:
     """Read and check input logs.

@@ -871,19 +871,23 @@ def test_console_script_is_main_which_freezes_the_collector_at_exit(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+def run_under_main(folder, imports: str, body: str):
+    """Run a one-off command ``probe`` whose body is ``body`` (indented lines) through
+    :func:`kalnav_cli.cli.main.main`, in a child process in ``folder``."""
+    probe = (f"import os, signal, sys, time\nimport kalnav_cli.cli.main as m\n{imports}\n"
+             "sys.argv = ['kalnav', 'probe']\n@m.cli.command('probe')\ndef probe():\n"
+             f"{body}\nm.main()\n")
+    return subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=False,
+                          cwd=folder)
+
+
 def test_a_termination_signal_unwinds_the_command_and_leaves_no_staging_folder(tmp_path):
     # main's SIGTERM handler ends the command by an exception, as Ctrl-C does: a run folder
     # being written is removed with its staging folder (a child signals itself mid-write)
-    probe = ("import os, signal, sys, time\nimport kalnav_cli.cli.main as m\n"
-             "from kalnav_cli.io.writers import RunWriter\n"
-             "sys.argv = ['kalnav', 'sleep-in-a-run-folder']\n"
-             "@m.cli.command('sleep-in-a-run-folder')\ndef hold():\n"
-             "    with RunWriter('run', 'parquet'):\n"
-             "        os.kill(os.getpid(), signal.SIGTERM)\n"
-             "        time.sleep(30)\n"
-             "m.main()\n")
-    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=False,
-                          cwd=tmp_path)
+    done = run_under_main(tmp_path, "from kalnav_cli.io.writers import RunWriter",
+                          "    with RunWriter('run', 'parquet'):\n"
+                          "        os.kill(os.getpid(), signal.SIGTERM)\n"
+                          "        time.sleep(30)")
     assert (done.returncode, done.stderr) == (128 + 15, "kalnav: terminated\n")
     assert list(tmp_path.iterdir()) == []
 
@@ -891,19 +895,13 @@ def test_a_termination_signal_unwinds_the_command_and_leaves_no_staging_folder(t
 def test_a_termination_during_held_writes_waits_for_both(tmp_path):
     # calibrate writes its config and its report under signals_held: a SIGTERM between the two
     # writes takes effect after the second
-    probe = ("import os, signal, sys\nimport kalnav_cli.cli.main as m\n"
-             "from kalnav_cli.cli.options import signals_held\n"
-             "from kalnav_cli.io.writers import write_text_atomically\n"
-             "sys.argv = ['kalnav', 'write-two']\n"
-             "@m.cli.command('write-two')\ndef two():\n"
-             "    with signals_held():\n"
-             "        write_text_atomically('first.txt', 'a')\n"
-             "        os.kill(os.getpid(), signal.SIGTERM)\n"
-             "        write_text_atomically('second.txt', 'b')\n"
-             "    write_text_atomically('after.txt', 'c')\n"
-             "m.main()\n")
-    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=False,
-                          cwd=tmp_path)
+    done = run_under_main(tmp_path, "from kalnav_cli.cli.options import signals_held\n"
+                                    "from kalnav_cli.io.writers import write_text_atomically",
+                          "    with signals_held():\n"
+                          "        write_text_atomically('first.txt', 'a')\n"
+                          "        os.kill(os.getpid(), signal.SIGTERM)\n"
+                          "        write_text_atomically('second.txt', 'b')\n"
+                          "    write_text_atomically('after.txt', 'c')")
     assert (done.returncode, done.stderr) == (128 + 15, "kalnav: terminated\n")
     assert sorted(path.name for path in tmp_path.iterdir()) == ["first.txt", "second.txt"]
 

@@ -373,7 +373,7 @@ def _estimate_comment(type_name: str, estimate, factor: float) -> list:
 def _header(run: CalibrationRun) -> list:
     reference = f", reference {run.reference_path}" if run.reference_path else ""
     lines = [f"Calibrated by kalnav calibrate from {', '.join(run.log_paths)} with the config "
-             f"{run.config.source}{reference}.",
+             f"{run.config.provenance}{reference}.",
              "The fits used the readings converted but without the input config's calibration keys, so "
              "the values below are absolute and replace them; a time_offset_s is the configured offset "
              "plus the fitted correction. Each value written has its sigma, method and data in a comment "
@@ -440,7 +440,7 @@ def write_calibrated_config(run: CalibrationRun, out_path, force=False, protecte
 def report_markdown(run: CalibrationRun, figures=()) -> str:
     """report.md: every estimate (value, sigma, method, data, note), the observability warnings
     and the figures (file names ``figures``)."""
-    lines = ["# kalnav calibrate", "", f"Logs: {', '.join(run.log_paths)}; config: {run.config.source}"
+    lines = ["# kalnav calibrate", "", f"Logs: {', '.join(run.log_paths)}; config: {run.config.provenance}"
              + (f"; reference: {run.reference_path}" if run.reference_path else "") + ".", "",
              "The readings were converted (slant, heading convention, steering ratio) but not corrected by the "
              "config's calibration keys: the values are absolute. Values in SI units and radians, as fitted.", "",

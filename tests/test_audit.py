@@ -288,6 +288,16 @@ def test_cli_clean_log_exits_0_with_the_markdown_report(tmp_path):
     assert result.stderr == ""
 
 
+def test_cli_names_the_overrides_in_the_report_and_the_json(tmp_path):
+    path = tmp_path / "log.parquet"
+    write_table(path, clean_log(), "parquet")
+    markdown = invoke(["audit", path, "--set", "sensors.gps.gate=false", "--set", "vehicle.wheelbase_m=2.5"]).stdout
+    assert (f"Logs: {path}; config: <built-in default> with --set sensors.gps.gate=false --set vehicle.wheelbase_m=2.5\n"
+            in markdown)
+    document = json.loads(invoke(["audit", path, "--json", "--set", "vehicle.wheelbase_m=2.5"]).stdout)
+    assert document["config_overrides"] == ["vehicle.wheelbase_m=2.5"]
+
+
 def test_cli_blocker_exits_1_and_names_it(tmp_path):
     path = tmp_path / "log.csv"
     write_table(path, faults.time_reversal(clean_log(), "gyro", 1000), "csv")

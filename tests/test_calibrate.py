@@ -278,6 +278,19 @@ def test_an_existing_out_is_refused_before_the_fits(drive, tmp_path, monkeypatch
     assert out.read_text() == "# mine\n" and not (tmp_path / "r").exists()
 
 
+def test_overrides_apply_to_the_fits_and_are_named_in_the_written_config(drive, tmp_path):
+    out = tmp_path / "c.toml"
+    args = ["calibrate", str(drive["log"]), "--out", str(out), "--no-filter", "--set", "vehicle.wheelbase_m=2.9",
+            "--set", "sensors.gps.enabled=false"]
+    result = CliRunner().invoke(cli, args, prog_name="kalnav")
+    assert result.exit_code == 0, result.output
+    text = out.read_text()
+    assert ("with the config <built-in default> with --set vehicle.wheelbase_m=2.9 --set sensors.gps.enabled=false"
+            in " ".join(line.lstrip("# ") for line in text.splitlines()))
+    written = tomllib.loads(text)
+    assert written["vehicle"]["wheelbase_m"] == 2.9 and written["sensors"]["gps"]["enabled"] is False
+
+
 def test_the_odometry_window_option_states_the_fits_default_and_refuses_a_bad_window(tmp_path):
     from kalnav_cli.calibration.observability import ODOMETRY_WINDOW_S
 

@@ -50,10 +50,10 @@ def audit_logs(log_paths, config=None, overrides=()) -> dict:
     Returns
     -------
     dict
-        ``logs`` (the paths), ``config_source``, ``inputs`` (path, format, rows, mapping of
-        each file read), ``sensors`` (name -> type, enabled, rows, readings and the median,
-        5th and 95th percentile interval in s), ``counts`` (findings per level), ``findings``
-        (ranked) and ``thresholds``.
+        ``logs`` (the paths), ``config_source``, ``config_overrides`` (the ``--set`` strings),
+        ``inputs`` (path, format, rows, mapping of each file read), ``sensors`` (name -> type,
+        enabled, rows, readings and the median, 5th and 95th percentile interval in s),
+        ``counts`` (findings per level), ``findings`` (ranked) and ``thresholds``.
 
     Raises
     ------
@@ -84,6 +84,7 @@ def _result(log_paths, config, inputs, sensors, findings) -> dict:
     return {
         "logs": [str(path) for path in log_paths],
         "config_source": config.source,
+        "config_overrides": list(config.overrides),
         "inputs": inputs,
         "sensors": sensors,
         "counts": {level: sum(f["level"] == level for f in findings) for level in LEVELS},

@@ -1,6 +1,7 @@
 """Markdown rendering of an audit result (:func:`kalnav_cli.audit.audit_logs`)."""
 
 from kalnav_cli.audit.findings import LEVELS
+from kalnav_cli.config.model import provenance
 
 _HEADINGS = {"blocker": "Blockers", "warning": "Warnings", "info": "Info"}
 #: Singular and plural of each level.
@@ -15,7 +16,7 @@ def audit_markdown(result: dict) -> str:
     lines = [
         "# kalnav audit",
         "",
-        f"Logs: {', '.join(result['logs'])}; config: {result['config_source']}",
+        f"Logs: {', '.join(result['logs'])}; config: {provenance(result['config_source'], result['config_overrides'])}",
         "",
         f"**{verdict}** ({blocked})",
         "",

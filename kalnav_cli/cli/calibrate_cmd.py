@@ -3,12 +3,13 @@ logs, written as a new config (and ``--report DIR``)."""
 
 import click
 
-from kalnav_cli.cli.options import config_option, note_first_compile, signals_held
+from kalnav_cli.cli.options import config_option, note_first_compile, set_option, signals_held
 
 
 @click.command()
 @click.argument("logs", nargs=-1, required=True, type=click.Path(exists=True, dir_okay=False))
 @config_option
+@set_option
 @click.option("--out", "out_path", type=click.Path(dir_okay=False), required=True,
               help="The calibrated config to write (never an input file).")
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
@@ -22,7 +23,8 @@ from kalnav_cli.cli.options import config_option, note_first_compile, signals_he
               help="Window length of the gyro-free odometry fit (s; default 40): the dead-reckoning horizon the "
                    "steering and speed calibration is held to with one start pose per window.")
 @click.option("--force", is_flag=True, help="Replace an existing --out file and --report folder.")
-def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, augmented, odometry_window_s, force):
+def calibrate(logs, config_path, overrides, out_path, report_dir, reference_path, sort, augmented, odometry_window_s,
+              force):
     """Fit encoder, Doppler and steering scale and bias, gyro and AHRS biases, compass deviation
     and time offsets from LOG(s); write a config with the determined values, each commented with
     its sigma and method. What the logs cannot determine is reported, not written. The augmented
@@ -34,7 +36,7 @@ def calibrate(logs, config_path, out_path, report_dir, reference_path, sort, aug
     from kalnav_cli.config import load_config
 
     window = {} if odometry_window_s is None else {"odometry_window_s": odometry_window_s}
-    config = load_config(config_path)
+    config = load_config(config_path, overrides)
     # both outputs are refused before the fits, not after them
     inputs = input_files(logs, config.source, reference_path)
     check_config_output(out_path, inputs, force)

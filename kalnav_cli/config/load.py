@@ -34,8 +34,8 @@ def load_config(path=None, overrides=()) -> Config:
     Returns
     -------
     Config
-        ``source`` is the path as given, or ``"<built-in default>"``; ``overridden`` holds the
-        overrides' key paths.
+        ``source`` is the path as given, or ``"<built-in default>"``; ``overrides`` holds the
+        overrides and ``overridden`` their key paths.
 
     Raises
     ------
@@ -57,7 +57,8 @@ def load_config(path=None, overrides=()) -> Config:
             raise ConfigError(f"{OVERRIDE_SOURCE}: {key_path(parts)}: given twice ({given[parts]!r} and "
                               f"{text!r}); give each key once")
         given[parts] = text
-    return dataclasses.replace(build_config(document, OVERRIDE_SOURCE), source=source, overridden=tuple(given))
+    return dataclasses.replace(build_config(document, OVERRIDE_SOURCE), source=source,
+                               overrides=tuple(given.values()), overridden=tuple(given))
 
 
 def read_toml(path, source: str) -> dict:

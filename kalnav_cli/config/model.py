@@ -227,11 +227,16 @@ class InputConfig:
         return _plain({name: getattr(self, name) for name in names})
 
 
+def provenance(source: str, overrides) -> str:
+    """A config's source and its ``--set`` overrides: ``"car.toml with --set a.b=1 --set c=2"``."""
+    return source + "".join((" with" if i == 0 else "") + f" --set {text}" for i, text in enumerate(overrides))
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole validated configuration.
 
-    Equality compares the effective configuration only, not ``source`` or ``overridden``.
+    Equality compares the effective configuration only, not ``source``, ``overrides`` or ``overridden``.
 
     Attributes
     ----------
@@ -247,8 +252,10 @@ class Config:
         Thresholds of the health verdict.
     nav_frame : NavFrameConfig
         The nav frame of georeferenced gps fixes.
+    overrides : tuple of str
+        The ``--set`` overrides applied after the file, as given.
     overridden : tuple of tuple of str
-        The key paths set by ``--set`` overrides, in the order given.
+        Their key paths, in the same order.
     """
 
     source: str = field(compare=False)
@@ -259,7 +266,13 @@ class Config:
     inputs: Mapping
     health: HealthConfig
     nav_frame: NavFrameConfig
+    overrides: tuple = field(default=(), compare=False)
     overridden: tuple = field(default=(), compare=False)
+
+    @property
+    def provenance(self) -> str:
+        """The source and the overrides, :func:`provenance`."""
+        return provenance(self.source, self.overrides)
 
     def source_of(self, *key_paths) -> str:
         """What an error about the keys ``key_paths`` (tuples of names) names as its source.

@@ -301,7 +301,8 @@ def test_event_records_survive_a_full_record_buffer(monkeypatch):
 
     specs = [("encoder", {"sigma_min_mps": 0.02, "scale_factor": 0.01}, None)]
     events = [(0.05 * i, 0, [0.0 if i % 2 else 1.0], [0.02]) for i in range(400)]
-    options = loop_options(zupt={"dwell_s": 0.0, "sigma_speed_mps": 0.01, "sigma_yaw_rate_degps": 0.05})
+    options = loop_options(zupt={"dwell_s": 0.0, "sigma_speed_mps": 0.01, "sigma_yaw_rate_degps": 0.05,
+                                 "max_silence_s": 2.0})
     policy = dict(zip(("sensor_measured", "sensor_zupt_speed", "sensor_zupt_withheld"),
                       sensor_policy(["encoder"], [0.1])))
     large = run(events, specs, options=options, **policy)

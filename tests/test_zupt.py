@@ -118,7 +118,8 @@ def test_a_speed_spike_leaves_zup_mode_and_the_dwell_enters_it_again():
     sigma[:, 0] = 0.02
     s = np.zeros(n, dtype=np.int64)
     code, dim, params, angle, gate = sensor_table(specs)
-    options = loop_options(zupt={"dwell_s": 0.5, "sigma_speed_mps": 0.01, "sigma_yaw_rate_degps": 0.05})
+    options = loop_options(zupt={"dwell_s": 0.5, "sigma_speed_mps": 0.01, "sigma_yaw_rate_degps": 0.05,
+                                 "max_silence_s": 2.0})
     P0 = np.eye(8)
     out = run_filter(t, s, z, sigma, np.zeros(n, dtype=np.int64), code, dim, params, angle, gate, np.zeros(8), P0,
                      0.1, 0.1, np.full(8, 1e-2), ledger_rows(z, s, dim), *sensor_policy(["encoder"], [0.1]), options)
@@ -140,3 +141,40 @@ def test_a_speed_spike_leaves_zup_mode_and_the_dwell_enters_it_again():
         assert np.ptp(out["state_x"][held], axis=0).max() == 0.0
         assert out["state_P"][held][0, vv] < 1e-4 and out["state_P"][held][0, ww] < np.radians(0.05) ** 2
         assert abs(out["state_x"][held][0, V]) < 0.01 and abs(out["state_x"][held][0, WZ]) < 1e-3
+
+
+@pytest.mark.parametrize("max_silence_s", [2.0, 0.0])
+def test_zup_mode_ends_when_the_speed_sensors_fall_silent(max_silence_s):
+    """Synthetic: an encoder at rest until 1.9 s, then silent (the car may drive off unseen),
+    while a gyro reads on to 6 s: zup mode ends at the first reading more than max_silence_s
+    after the last speed reading, and the span since it is propagated; 0 keeps it to the end."""
+    specs = [("encoder", {"sigma_min_mps": 0.02, "scale_factor": 0.01}, 0.997), ("gyro", {"sigma_degps": 0.5}, None)]
+    t_enc, t_gyro = np.arange(20) * 0.1, np.arange(61) * 0.1 + 0.05
+    t = np.concatenate([t_enc, t_gyro])
+    s = np.concatenate([np.zeros(20, dtype=np.int64), np.ones(61, dtype=np.int64)])
+    order = np.argsort(t, kind="stable")
+    t, s = t[order], s[order]
+    z = np.full((len(t), 3), np.nan)
+    z[:, 0] = np.where(s == 0, 0.01, 0.0)
+    sigma = np.full((len(t), 3), np.nan)
+    sigma[:, 0] = np.where(s == 0, 0.02, np.radians(0.5))
+    code, dim, params, angle, gate = sensor_table(specs)
+    options = loop_options(zupt={"dwell_s": 0.5, "sigma_speed_mps": 0.01, "sigma_yaw_rate_degps": 0.05,
+                                 "max_silence_s": max_silence_s})
+    out = run_filter(t, s, z, sigma, np.zeros(len(t), dtype=np.int64), code, dim, params, angle, gate, np.zeros(8),
+                     np.eye(8), 0.1, 0.1, np.full(8, 1e-2), ledger_rows(z, s, dim),
+                     *sensor_policy(["encoder", "gyro"], [0.1, np.nan]), options)
+    (record,) = filter_event_records(out, ["encoder", "gyro"])
+    assert record["t"] == pytest.approx(0.5) and record["left_by"] is None
+    held = (out["state_t"] >= record["t"]) & (out["state_t"] < record["t_end"])
+    assert out["state_zupt"][held].all() and not out["state_zupt"][out["state_t"] >= record["t_end"]].any()
+    vv = UPPER_TRIANGLE.index((V, V))
+    if max_silence_s:
+        # the first gyro reading more than 2 s after the encoder's last (1.9 s)
+        assert record["t_end"] == pytest.approx(3.95) and record["left_because"] == "speed_silent"
+        assert record["message"].endswith("until t = 3.95 s (no speed reading since t = 1.90 s)")
+        # propagated from the last speed reading: P_vv grows again after the stop
+        after = out["state_t"] > 4.0
+        assert out["state_P"][after, vv].min() > out["state_P"][held, vv].max()
+    else:
+        assert record["t_end"] == out["final_t"] and record["left_because"] == "end_of_run"

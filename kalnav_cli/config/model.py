@@ -44,6 +44,7 @@ class ZuptConfig:
     dwell_s: float
     sigma_speed_mps: float
     sigma_yaw_rate_degps: float
+    max_silence_s: float
 
 
 @dataclass(frozen=True)

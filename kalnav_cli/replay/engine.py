@@ -40,13 +40,16 @@ from kalnav_cli.models.registry import MAX_FIELDS
 from kalnav_cli.replay import records
 from kalnav_cli.replay.policy import (
     CONTROL_TAU_S, FAIL_CONSECUTIVE, FAIL_FRACTION, FAIL_MIN_GATED_S, FAIL_ON, FAIL_PROBATION_S, FAIL_WINDOW,
-    PITCH_LIMIT_RAD, RATE_GAP_Q_WZ, RATE_GAP_S, ZUPT_DWELL_S, ZUPT_ON, ZUPT_VAR_V, ZUPT_VAR_WZ, loop_options,
+    PITCH_LIMIT_RAD, RATE_GAP_Q_WZ, RATE_GAP_S, ZUPT_DWELL_S, ZUPT_MAX_SILENCE_S, ZUPT_ON, ZUPT_VAR_V, ZUPT_VAR_WZ,
+    loop_options,
 )
 from kalnav_cli.replay.supervision import (
-    FAILED, G_FAILED_AT, G_RUN_START, G_STATUS, N_RECORD_F, N_RECORD_I, R_CAUSE, R_EVENT, R_KIND, R_OTHER, R_SENSOR, R_T,
-    guard_width, handle_trip, note_outcome, note_output, probation_test,
+    FAILED, G_FAILED_AT, G_RUN_START, G_STATUS, N_RECORD_F, N_RECORD_I, R_CAUSE, R_EVENT, R_KIND, R_OTHER, R_SENSOR,
+    R_STATES, R_T, guard_width, handle_trip, note_outcome, note_output, probation_test,
 )
-from kalnav_cli.replay.zupt import N_ZUPT, Z_LAST_VOTE, Z_ON, Z_QUIET_SINCE, ZUPT_ENTERED, moving, zupt_vote
+from kalnav_cli.replay.zupt import (
+    N_ZUPT, Z_LAST_VOTE, Z_ON, Z_QUIET_SINCE, ZUPT_ENTERED, end_silent, moving, zupt_vote,
+)
 
 #: Spans shorter than this are not propagated (1 ns: readings that fall on an output time but
 #: for floating-point rounding of ``t0 + k * step``); the clock still moves to the target.
@@ -310,6 +313,7 @@ def replay_events(
     rate_gap_s, rate_gap_q_wz = options[RATE_GAP_S], options[RATE_GAP_Q_WZ]
     linearised = ref_t.shape[0] > 0
     zupt_on = options[ZUPT_ON] > 0.0
+    max_silence_s = options[ZUPT_MAX_SILENCE_S]
     fail_on = options[FAIL_ON] > 0.0
     tau_s = options[CONTROL_TAU_S]
     limit = options[PITCH_LIMIT_RAD]
@@ -326,7 +330,9 @@ def replay_events(
         # the car moved off after the last quiet reading: the span since then, held so far (the
         # outputs in it too), is propagated (with v and wz about 0 that adds its Q to P)
         leaving = hold and _leaves_zupt(e, event_sensor, event_z, event_skip, sensor_zupt_speed, guard, fail_on)
-        if leaving:
+        # or no speed reading has come for too long: the car may have moved off unseen
+        silent = (hold and not leaving and max_silence_s > 0.0 and t_e - zupt[Z_LAST_VOTE] > max_silence_s)
+        if leaving or silent:
             hold = False
         if rate_gap_s > 0.0:
             # the span to this reading: the yaw rate unmeasured for longer than rate_gap_s, its
@@ -339,7 +345,9 @@ def replay_events(
                                  state_t, state_rows, state_P, zupt[Z_ON] == 1.0, limit, tau_s, transition,
                                  ref_t, ref_x, lin, blocks)
         # from where the outputs left the filter (they predicted it to the last output time)
-        t_from = zupt[Z_LAST_VOTE] if leaving else clock[_T]
+        t_from = zupt[Z_LAST_VOTE] if leaving or silent else clock[_T]
+        if silent:
+            end_silent(zupt, t_e, e, rec_i, rec_f, carry, _N_REC)
         if t_e - t_from >= NEGLIGIBLE_SPAN_S:
             if linearised:
                 clock[_T] = predict_to_reference(x, P, t_from, t_e, predict_step_s, q_span, work, hold, transition,
@@ -472,8 +480,9 @@ def replay_events(
             if not failed:
                 cause = note_outcome(guard, s, t_e, not accepted, nis, max_consecutive, min_gated_s, max_fraction)
                 if cause != 0:
-                    handle_trip(cause, s, e, t_e, nu_prior, s_prior, event_sigma[e], comps, n_valid, guard,
-                                sensor_measured, P, options, reset_variance, rec_i, rec_f, carry, _N_REC)
+                    handle_trip(cause, s, e, t_e, nu_prior, s_prior, H_rows, sensor_gate[s, 1], event_sigma[e],
+                                comps, n_valid, guard, sensor_measured, P, options, reset_variance, rec_i, rec_f, carry,
+                                _N_REC)
             elif testing:
                 probation_test(guard, s, e, t_e, accepted, options, rec_i, rec_f, carry, _N_REC)
         if accepted and not failed and not covariance_is_valid(P):
@@ -871,7 +880,7 @@ class _EventLog:
 
     def add(self, kind, sensor, t, *values):
         """One record made outside the loop (no event, no other sensor, no cause)."""
-        row_i = np.array([[kind, sensor, -1, -1, 0]], dtype=np.int64)
+        row_i = np.array([[kind, sensor, -1, -1, 0, 0]], dtype=np.int64)
         row_f = np.full((1, N_RECORD_F), np.nan)
         row_f[0, R_T] = t
         row_f[0, 1:1 + len(values)] = values
@@ -885,4 +894,5 @@ class _EventLog:
         order = np.argsort(rec_f[:, R_T], kind="stable")
         rec_i, rec_f = rec_i[order], rec_f[order]
         return {"t": rec_f[:, R_T], "kind": rec_i[:, R_KIND], "sensor": rec_i[:, R_SENSOR], "other": rec_i[:, R_OTHER],
-                "event": rec_i[:, R_EVENT], "cause": rec_i[:, R_CAUSE], "values": rec_f[:, 1:]}
+                "event": rec_i[:, R_EVENT], "cause": rec_i[:, R_CAUSE], "states": rec_i[:, R_STATES],
+                "values": rec_f[:, 1:]}

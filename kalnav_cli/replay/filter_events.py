@@ -48,11 +48,15 @@ def filter_event_records(out, sensor_names) -> list:
     list of dict
         Each with ``kind``, ``t`` (s) and ``message``, plus by kind:
         ``zupt`` (one per interval): ``t_end``, ``duration_s``, ``entered_by``, ``left_by``
-        (None when the run ended in zup mode, ``t_end`` then being the end of the run);
+        (None when the run ended in zup mode, ``t_end`` then being the end of the run, or when
+        the speed sensors fell silent), ``left_because`` (``moving``, ``speed_silent``,
+        ``end_of_run``);
         ``sensor_failed``: ``sensor``, ``cause``, ``other`` (the sensor that passed, or for
         ``frozen_output`` the one that was gated) and ``evidence``; ``sensor_reenabled``:
         ``sensor``, ``passes``, ``disabled_at_t``; ``divergence``: ``sensor``, ``cause``,
-        ``states``, ``recovery``, ``factor`` and ``evidence``; ``pitch_clamped``: ``clamps``,
+        ``states`` (recovered), ``off_states`` (those the tripping reading was off in, which
+        no peer passed), ``gated_with`` (a peer gated as well, or None), ``recovery``,
+        ``factor`` and ``evidence``; ``pitch_clamped``: ``clamps``,
         ``pitch_rad``, ``limit_rad``. Times in s, angles in radians.
     """
     events = out["filter_events"]
@@ -71,18 +75,22 @@ def filter_event_records(out, sensor_names) -> list:
             open_zupt = {"kind": "zupt", "t": t, "entered_by": sensor}
             result.append(open_zupt)
         elif kind == records.ZUPT_END:
-            _close_zupt(open_zupt, t, sensor)
+            _close_zupt(open_zupt, t, sensor, silent_since=v[2] if cause == "speed_silent" else None)
             open_zupt = None
         elif kind == records.SENSOR_DISABLED:
-            judged = events["other"][k] if events["other"][k] >= 0 else events["sensor"][k]
-            result.append(_failed(t, sensor, other, cause, v, _states(out, judged)))
+            # frozen_output: the states recovered, those the gated sensor measures; jump: those
+            # it was judged on
+            states = (_states(out, events["other"][k]) if cause == "frozen_output"
+                      else _state_names(events["states"][k]))
+            result.append(_failed(t, sensor, other, cause, v, states))
         elif kind == records.SENSOR_REENABLED:
             result.append({"kind": "sensor_reenabled", "t": t, "sensor": sensor, "passes": int(v[0]),
                            "disabled_at_t": v[1],
                            "message": f"sensor '{sensor}' re-enabled at t = {t:.2f} s: {int(v[0])} probation "
                                       f"readings in a row passed the gate (disabled at t = {v[1]:.2f} s)"})
         elif kind == records.DIVERGENCE:
-            result.append(_divergence(t, sensor, cause, v, _states(out, events["sensor"][k]), recovery))
+            result.append(_divergence(t, sensor, other, cause, v, _states(out, events["sensor"][k]),
+                                      _state_names(events["states"][k]), recovery))
         elif kind == records.PITCH_CLAMPED:
             result.append({"kind": "pitch_clamped", "t": t, "clamps": int(v[0]), "pitch_rad": v[1], "limit_rad": v[2],
                            "message": f"pitch reached {math.degrees(v[1]):.2f} deg at t = {t:.2f} s and was clamped "
@@ -102,9 +110,20 @@ def _states(out, sensor_index) -> list:
     return [STATE_NAMES[i] for i in np.flatnonzero(out["sensor_measured"][sensor_index])]
 
 
-def _close_zupt(record, t_end, left_by):
-    record.update(t_end=t_end, duration_s=t_end - record["t"], left_by=left_by)
-    until = f"until t = {t_end:.2f} s" + (f" ('{left_by}' rose above its threshold)" if left_by else " (end of run)")
+def _state_names(bits) -> list:
+    """Names of the states of a record's state bits (:func:`~kalnav_cli.replay.supervision.off_states`)."""
+    return [name for i, name in enumerate(STATE_NAMES) if (int(bits) >> i) & 1]
+
+
+def _close_zupt(record, t_end, left_by, silent_since=None):
+    """End a ``zupt`` record: left by a speed reading (``left_by``), by the speed sensors'
+    silence since ``silent_since``, or at the end of the run."""
+    record.update(t_end=t_end, duration_s=t_end - record["t"], left_by=left_by,
+                  left_because="speed_silent" if silent_since is not None else "moving" if left_by else "end_of_run")
+    if silent_since is not None:
+        until = f"until t = {t_end:.2f} s (no speed reading since t = {silent_since:.2f} s)"
+    else:
+        until = f"until t = {t_end:.2f} s" + (f" ('{left_by}' rose above its threshold)" if left_by else " (end of run)")
     record["message"] = (f"zero-velocity mode from t = {record['t']:.2f} s ('{record['entered_by']}' completed the "
                          f"dwell) {until}")
 
@@ -122,7 +141,7 @@ def _gate_text(v, cause) -> str:
 
 def _failed(t, sensor, other, cause, v, states) -> dict:
     """A ``sensor_failed`` record; ``states``: those of the other sensor (``frozen_output``: the
-    ones recovered) or, with no other sensor (``jump``), the sensor's own."""
+    ones recovered) or, with no other sensor (``jump``), those the sensor was judged on."""
     record = {"kind": "sensor_failed", "t": t, "sensor": sensor, "cause": cause, "other": other}
     if cause == "frozen_output":
         record["evidence"] = {"repeats": int(v[0]), "frozen_value": v[1], "frozen_since_t": v[2],
@@ -144,10 +163,13 @@ def _failed(t, sensor, other, cause, v, states) -> dict:
     return record
 
 
-def _divergence(t, sensor, cause, v, states, recovery) -> dict:
+def _divergence(t, sensor, other, cause, v, states, judged, recovery) -> dict:
+    """A ``divergence`` record: ``states`` recovered (those the sensor measures), ``judged`` the
+    ones its tripping reading was off in, ``other`` a peer gated with it (or None)."""
     done = (f"P inflated x{v[5]:.3g} on {', '.join(states)}" if recovery == "inflate"
             else f"{', '.join(states)} re-initialised (variance x{v[5]:.3g}, at least the initial variance)")
-    return {"kind": "divergence", "t": t, "sensor": sensor, "cause": cause, "states": states, "recovery": recovery,
-            "factor": v[5], "evidence": _evidence(v),
+    with_it = f" ('{other}' was gated with it)" if other else ""
+    return {"kind": "divergence", "t": t, "sensor": sensor, "cause": cause, "states": states, "off_states": judged,
+            "gated_with": other, "recovery": recovery, "factor": v[5], "evidence": _evidence(v),
             "message": f"divergence at t = {t:.2f} s: '{sensor}' {_gate_text(v, cause)} and no other sensor "
-                       f"measuring {', '.join(states)} passed; {done}"}
+                       f"measuring {', '.join(judged)} passed{with_it}; {done}"}

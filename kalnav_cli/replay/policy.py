@@ -31,11 +31,11 @@ MEASURED_STATES = {
 ZUPT_WITHHELD_TYPES = ("encoder", "doppler", "steering")
 
 #: Slots of the options vector.
-(ZUPT_ON, ZUPT_DWELL_S, ZUPT_VAR_V, ZUPT_VAR_WZ,
+(ZUPT_ON, ZUPT_DWELL_S, ZUPT_VAR_V, ZUPT_VAR_WZ, ZUPT_MAX_SILENCE_S,
  FAIL_ON, FAIL_CONSECUTIVE, FAIL_MIN_GATED_S, FAIL_WINDOW, FAIL_FRACTION, FAIL_RECOVERY, FAIL_INFLATE,
  FAIL_PROBATION_S, FAIL_PROBATION_PASSES, FAIL_JUMP_NIS, FAIL_JUMP_GAP_S, CONTROL_TAU_S, PITCH_LIMIT_RAD,
- RATE_GAP_S, RATE_GAP_Q_WZ) = range(19)
-N_OPTIONS = 19
+ RATE_GAP_S, RATE_GAP_Q_WZ) = range(20)
+N_OPTIONS = 20
 
 #: Divergence recoveries (``filter.failure.recovery``).
 RECOVERY_INFLATE, RECOVERY_REINITIALISE = range(2)
@@ -52,7 +52,8 @@ def loop_options(zupt=None, failure=None, control_tau_s=0.0, pitch_limit_deg=PIT
     Parameters
     ----------
     zupt : mapping or None
-        ``dwell_s``, ``sigma_speed_mps``, ``sigma_yaw_rate_degps`` (``[filter.zupt]``); None
+        ``dwell_s``, ``sigma_speed_mps``, ``sigma_yaw_rate_degps``, ``max_silence_s``
+        (``[filter.zupt]``); None
         turns zero-velocity updates off.
     failure : mapping or None
         ``max_consecutive_gated``, ``min_gated_s``, ``window_readings``, ``max_gated_fraction``,
@@ -75,6 +76,7 @@ def loop_options(zupt=None, failure=None, control_tau_s=0.0, pitch_limit_deg=PIT
         options[ZUPT_DWELL_S] = zupt["dwell_s"]
         options[ZUPT_VAR_V] = zupt["sigma_speed_mps"] ** 2
         options[ZUPT_VAR_WZ] = math.radians(zupt["sigma_yaw_rate_degps"]) ** 2
+        options[ZUPT_MAX_SILENCE_S] = zupt["max_silence_s"]
     if failure is not None:
         options[FAIL_ON] = 1.0
         options[FAIL_CONSECUTIVE] = failure["max_consecutive_gated"]

@@ -51,7 +51,8 @@ CAUSE_CONSECUTIVE = 1  # max_consecutive_gated readings in a row were gated
 CAUSE_FRACTION = 2     # more than max_gated_fraction of the last window_readings were gated
 CAUSE_FROZEN = 3       # the sensor's output was frozen while a sensor measuring the same state was gated
 CAUSE_JUMP = 4         # a lone sensor's readings jumped away from the filter right after an accepted one
+CAUSE_SILENT = 5       # zero-velocity mode ended: no speed reading for longer than max_silence_s
 
 #: Name of each cause (index = code; 0 = none).
-CAUSE_NAMES = ("", "consecutive_gated", "gated_fraction", "frozen_output", "jump")
+CAUSE_NAMES = ("", "consecutive_gated", "gated_fraction", "frozen_output", "jump", "speed_silent")
 

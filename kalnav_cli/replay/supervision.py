@@ -5,7 +5,8 @@ window of its last ``W`` outcomes. A sensor *trips* when ``max_consecutive_gated
 a row spanning at least ``min_gated_s`` (so that a fast sensor is not judged on a fraction of a
 second), or more than ``max_gated_fraction`` of its last ``W``, were gated. Its *evidence span*
 starts at the first reading of that run (or of the window). Then, among its *peers* (sensors
-measuring one of the same states, :data:`~kalnav_cli.replay.policy.MEASURED_STATES`):
+measuring one of the states the tripping reading is off in, :func:`off_states`, of those
+:data:`~kalnav_cli.replay.policy.MEASURED_STATES` gives it):
 
 * a peer that *passed* during the span (an accepted reading at or after its start, and its
   latest reading accepted) shows that the filter is right about those states, so the tripped
@@ -13,10 +14,13 @@ measuring one of the same states, :data:`~kalnav_cli.replay.policy.MEASURED_STAT
   span (the same value, bit for bit, for at least :data:`MIN_FROZEN_REPEATS` readings, since
   before the span began): then the frozen peer is the one disabled, because a filter that
   follows a stuck sensor gates the healthy one, and the states it corrupted are recovered;
-* no peer passed, but the sensor *jumped*: its run of gated readings began within
-  ``jump_gap_s`` of an accepted reading, with a NIS of at least ``jump_nis``. The filter cannot
-  have drifted that far between two readings, so the sensor is disabled (cause ``jump``), not
-  followed;
+* no peer passed and none is being gated as well (its latest reading, in the span, gated), but
+  the sensor *jumped*: its run of gated readings began within ``jump_gap_s`` of an accepted
+  reading, with a NIS of at least ``jump_nis``, after at least ``max_consecutive_gated``
+  accepted readings since the counts last started. The filter cannot have drifted that far
+  between two readings, so the sensor is disabled (cause ``jump``), not followed. A peer gated
+  at the same time says the filter did (a manoeuvre the process noise did not allow for):
+  that is a divergence;
 * no peer passed otherwise: the filter has diverged in those states (a lone sensor cannot be
   judged against the filter it pulls, for example after an outage), and it recovers as
   configured, by inflating P or by re-initialising those states; no sensor is disabled.
@@ -40,28 +44,31 @@ from kalnav_cli.core.jit import jit, jit_cold
 from kalnav_cli.core.state import N_STATES
 from kalnav_cli.replay import records
 from kalnav_cli.replay.policy import (
-    FAIL_INFLATE, FAIL_JUMP_GAP_S, FAIL_JUMP_NIS, FAIL_PROBATION_PASSES, FAIL_RECOVERY, RECOVERY_INFLATE,
+    FAIL_CONSECUTIVE, FAIL_INFLATE, FAIL_JUMP_GAP_S, FAIL_JUMP_NIS, FAIL_PROBATION_PASSES, FAIL_RECOVERY,
+    RECOVERY_INFLATE,
 )
 
 #: A peer counts as frozen after this many bit-identical repeats of its reading.
 MIN_FROZEN_REPEATS = 5
 
-#: Slots of a sensor's row of ``guard``: status (:data:`ACTIVE` or :data:`FAILED`), gated
-#: readings in a row, readings in the window, gated readings in the window, next window slot,
-#: probation passes in a row, repeats of the same output, whether an output has been seen; time
+#: Slots of a sensor's row of ``guard``: the counts (start 0): status (:data:`ACTIVE` or
+#: :data:`FAILED`), gated readings in a row, readings in the window, gated readings in the
+#: window, next window slot, probation passes in a row, repeats of the same output, whether an
+#: output has been seen, accepted readings since the counts last started; then (start NaN) time
 #: of the first gated reading of the current run and its NIS, time of the last accepted
 #: reading, last NIS, time the sensor was disabled, time its output last changed, its last
 #: output (3 components). The window's times and gated flags (0 or 1) follow,
 #: ``window_readings`` columns each.
-(G_STATUS, G_RUN, G_FILLED, G_WINDOW_GATED, G_RING_POS, G_PASSES, G_REPEATS, G_SEEN,
- G_RUN_START, G_RUN_NIS, G_LAST_ACCEPT, G_LAST_NIS, G_FAILED_AT, G_CHANGED_AT, G_VALUE) = range(15)
+(G_STATUS, G_RUN, G_FILLED, G_WINDOW_GATED, G_RING_POS, G_PASSES, G_REPEATS, G_SEEN, G_ACCEPTS,
+ G_RUN_START, G_RUN_NIS, G_LAST_ACCEPT, G_LAST_NIS, G_FAILED_AT, G_CHANGED_AT, G_VALUE) = range(16)
 N_GUARD = G_VALUE + 3
 
 ACTIVE, FAILED = 0.0, 1.0
 
-#: Integer and float columns of the loop's event records.
-R_KIND, R_SENSOR, R_OTHER, R_EVENT, R_CAUSE = range(5)
-N_RECORD_I = 5
+#: Integer and float columns of the loop's event records (R_STATES: bits of the states a
+#: tripped sensor was judged on, :func:`off_states`; 0 for other records).
+R_KIND, R_SENSOR, R_OTHER, R_EVENT, R_CAUSE, R_STATES = range(6)
+N_RECORD_I = 6
 R_T = 0
 N_RECORD_F = 7  # t and six values
 
@@ -72,7 +79,7 @@ def guard_width(window):
 
 
 @jit
-def add_record(rec_i, rec_f, carry, slot, kind, sensor, other, event, cause, t, v0, v1, v2, v3, v4, v5):
+def add_record(rec_i, rec_f, carry, slot, kind, sensor, other, event, cause, states, t, v0, v1, v2, v3, v4, v5):
     """Write one event record at row ``carry[slot]`` and advance it (the caller keeps room)."""
     n = carry[slot]
     rec_i[n, R_KIND] = kind
@@ -80,6 +87,7 @@ def add_record(rec_i, rec_f, carry, slot, kind, sensor, other, event, cause, t, 
     rec_i[n, R_OTHER] = other
     rec_i[n, R_EVENT] = event
     rec_i[n, R_CAUSE] = cause
+    rec_i[n, R_STATES] = states
     rec_f[n, R_T] = t
     rec_f[n, 1] = v0
     rec_f[n, 2] = v1
@@ -124,6 +132,7 @@ def note_outcome(guard, s, t, gated, nis, max_consecutive, min_gated_s, max_frac
     if not gated:
         guard[s, G_RUN] = 0.0
         guard[s, G_LAST_ACCEPT] = t
+        guard[s, G_ACCEPTS] += 1.0
         return 0
     guard[s, G_WINDOW_GATED] += 1.0
     if guard[s, G_RUN] == 0.0:
@@ -146,11 +155,22 @@ def _span_start(guard, s, cause):
 
 
 @jit
+def _last_reading_t(guard, s):
+    """Time of sensor ``s``'s last processed reading (the window's newest; NaN before any)."""
+    if guard[s, G_FILLED] == 0.0:
+        return math.nan
+    window = (guard.shape[1] - N_GUARD) // 2
+    newest = int(guard[s, G_RING_POS]) - 1
+    return guard[s, N_GUARD + (newest if newest >= 0 else window - 1)]
+
+
+@jit
 def _reset_counts(guard, s):
     guard[s, G_RUN] = 0.0
     guard[s, G_FILLED] = 0.0
     guard[s, G_WINDOW_GATED] = 0.0
     guard[s, G_RING_POS] = 0.0
+    guard[s, G_ACCEPTS] = 0.0
 
 
 @jit
@@ -201,25 +221,34 @@ def _recover(P, measured_s, k_match, options, reset_variance):
 
 
 @jit_cold
-def handle_trip(cause, s, e, t, nu, S, sigma, comps, n, guard, measured, P, options, reset_variance,
+def handle_trip(cause, s, e, t, nu, S, H_rows, gate_1, sigma, comps, n, guard, measured, P, options, reset_variance,
                 rec_i, rec_f, carry, slot):
     """Judge a tripped sensor ``s`` against its peers (module docstring): disable it, or disable
     a frozen peer and recover the states ``s`` measures, or disable a lone sensor that jumped,
-    or recover from a divergence; one event
-    record either way. ``nu``, ``S``, ``sigma``, ``comps`` and ``n`` describe the tripping
-    reading (:func:`matching_factor`). Called, not inlined (it is rare)."""
+    or recover from a divergence; one event record either way. ``nu``, ``S``, ``H_rows``,
+    ``sigma``, ``comps`` and ``n`` describe the tripping reading (:func:`matching_factor`,
+    :func:`off_states`), ``gate_1`` is the sensor's gate for one component. Called, not inlined
+    (it is rare)."""
     k_match = matching_factor(nu, S, sigma, comps, n)
+    off = off_states(nu, S, H_rows, gate_1, n, measured, s)
     since = _span_start(guard, s, cause)
     witness = -1
     frozen = -1
+    corroborator = -1
     for g in range(measured.shape[0]):
         if g == s or guard[g, G_STATUS] != ACTIVE:
             continue
         shared = False
         for i in range(N_STATES):
-            if measured[s, i] and measured[g, i]:
+            if (off >> i) & 1 and measured[g, i]:
                 shared = True
-        if not shared or guard[g, G_RUN] != 0.0 or not guard[g, G_LAST_ACCEPT] >= since:
+        if not shared:
+            continue
+        if guard[g, G_RUN] != 0.0:
+            if corroborator < 0 and _last_reading_t(guard, g) >= since:
+                corroborator = g  # a peer gated as well: the filter is off, not (only) the sensor
+            continue
+        if not guard[g, G_LAST_ACCEPT] >= since:
             continue
         if guard[g, G_REPEATS] >= MIN_FROZEN_REPEATS and guard[g, G_CHANGED_AT] <= since:
             if frozen < 0:
@@ -230,36 +259,59 @@ def handle_trip(cause, s, e, t, nu, S, sigma, comps, n, guard, measured, P, opti
     if frozen >= 0:
         # the filter followed the frozen sensor: the states s measures are off
         k = _recover(P, measured[s], k_match, options, reset_variance)
-        add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, frozen, s, e, records.CAUSE_FROZEN, t,
+        add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, frozen, s, e, records.CAUSE_FROZEN, off, t,
                    guard[frozen, G_REPEATS], guard[frozen, G_VALUE], guard[frozen, G_CHANGED_AT], run, since, k)
         _disable(guard, frozen, t)
         for g in range(measured.shape[0]):
             _reset_counts(guard, g)
     elif witness >= 0:
-        add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, s, witness, e, cause, t,
+        add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, s, witness, e, cause, off, t,
                    run, in_window, filled, guard[s, G_LAST_NIS], since, math.nan)
         _disable(guard, s, t)
-    elif _jumped(guard, s, options):
-        add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, s, -1, e, records.CAUSE_JUMP, t,
+    elif corroborator < 0 and _jumped(guard, s, options):
+        add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, s, -1, e, records.CAUSE_JUMP, off, t,
                    run, guard[s, G_RUN_NIS], guard[s, G_LAST_ACCEPT], guard[s, G_LAST_NIS], guard[s, G_RUN_START],
                    math.nan)
         _disable(guard, s, t)
     else:
         k = _recover(P, measured[s], k_match, options, reset_variance)
-        add_record(rec_i, rec_f, carry, slot, records.DIVERGENCE, s, -1, e, cause, t,
+        add_record(rec_i, rec_f, carry, slot, records.DIVERGENCE, s, corroborator, e, cause, off, t,
                    run, in_window, filled, guard[s, G_LAST_NIS], since, k)
         for g in range(measured.shape[0]):
             _reset_counts(guard, g)
 
 
 @jit
+def off_states(nu, S, H_rows, gate_1, n, measured, s):
+    """The states a tripping reading of sensor ``s`` is off in, as bits (bit i: state i): those
+    of its measured states (``measured[s]``) that the Jacobian row of a component the gate
+    turns away on its own (``nu_c^2 > gate_1 S_c``) depends on. All its measured states when no
+    component is off on its own (the joint NIS alone was over the gate). An AHRS gated on its
+    pitch is judged by the sensors measuring pitch, not by a compass that agrees on yaw."""
+    off = 0
+    for c in range(n):
+        if nu[c] * nu[c] > gate_1 * S[c]:
+            for i in range(N_STATES):
+                if measured[s, i] and H_rows[c, i] != 0.0:
+                    off |= 1 << i
+    if off == 0:
+        for i in range(N_STATES):
+            if measured[s, i]:
+                off |= 1 << i
+    return off
+
+
+@jit
 def _jumped(guard, s, options):
     """Whether tripped sensor ``s`` jumped: its run of gated readings began with a NIS of at
     least ``jump_nis`` (when that is > 0) at most ``jump_gap_s`` after its last accepted
-    reading (NaN, never, compares false)."""
+    reading (NaN, never, compares false), and that acceptance came after a lock: at least
+    ``max_consecutive_gated`` accepted readings since the counts last started (a recovery, a
+    re-enabling). Right after a recovery the filter has only just been pulled to the sensor,
+    and readings gated again say that the filter is still off, not that the sensor jumped."""
     gap = guard[s, G_RUN_START] - guard[s, G_LAST_ACCEPT]
     return (options[FAIL_JUMP_NIS] > 0.0 and guard[s, G_RUN] > 0.0 and guard[s, G_RUN_NIS] >= options[FAIL_JUMP_NIS]
-            and gap <= options[FAIL_JUMP_GAP_S])
+            and gap <= options[FAIL_JUMP_GAP_S] and guard[s, G_ACCEPTS] >= options[FAIL_CONSECUTIVE])
 
 
 @jit
@@ -284,5 +336,5 @@ def probation_test(guard, s, e, t, passed, options, rec_i, rec_f, carry, slot):
         return
     guard[s, G_STATUS] = ACTIVE
     _reset_counts(guard, s)
-    add_record(rec_i, rec_f, carry, slot, records.SENSOR_REENABLED, s, -1, e, 0, t, guard[s, G_PASSES],
+    add_record(rec_i, rec_f, carry, slot, records.SENSOR_REENABLED, s, -1, e, 0, 0, t, guard[s, G_PASSES],
                guard[s, G_FAILED_AT], math.nan, math.nan, math.nan, math.nan)

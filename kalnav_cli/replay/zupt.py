@@ -51,17 +51,28 @@ def zupt_vote(zupt, speed, threshold, t, s, e, dwell_s, rec_i, rec_f, carry, slo
         if zupt[Z_ON] == 0.0 and t - zupt[Z_QUIET_SINCE] >= dwell_s:
             zupt[Z_ON] = 1.0
             zupt[Z_SINCE] = t
-            add_record(rec_i, rec_f, carry, slot, records.ZUPT_START, s, -1, e, 0, t,
+            add_record(rec_i, rec_f, carry, slot, records.ZUPT_START, s, -1, e, 0, 0, t,
                        zupt[Z_QUIET_SINCE], speed, math.nan, math.nan, math.nan, math.nan)
             return ZUPT_ENTERED
         return ZUPT_KEPT
     moving(zupt, t)
     if zupt[Z_ON] == 1.0:
         zupt[Z_ON] = 0.0
-        add_record(rec_i, rec_f, carry, slot, records.ZUPT_END, s, -1, e, 0, t,
+        add_record(rec_i, rec_f, carry, slot, records.ZUPT_END, s, -1, e, 0, 0, t,
                    zupt[Z_SINCE], speed, math.nan, math.nan, math.nan, math.nan)
         return ZUPT_LEFT
     return ZUPT_KEPT
+
+
+@jit_cold
+def end_silent(zupt, t, e, rec_i, rec_f, carry, slot):
+    """Leave zup mode at event ``e`` (time ``t``): no speed reading for longer than
+    ``max_silence_s`` since the last one (``zupt[Z_LAST_VOTE]``); a ``zupt_end`` record without
+    a sensor, cause :data:`~kalnav_cli.replay.records.CAUSE_SILENT`. Called, not inlined."""
+    zupt[Z_ON] = 0.0
+    zupt[Z_QUIET_SINCE] = math.nan
+    add_record(rec_i, rec_f, carry, slot, records.ZUPT_END, -1, -1, e, records.CAUSE_SILENT, 0, t,
+               zupt[Z_SINCE], math.nan, zupt[Z_LAST_VOTE], math.nan, math.nan, math.nan)
 
 
 @jit

@@ -342,12 +342,25 @@ def test_duplicates_flagged_and_counted_per_file(tmp_path):
     first = write(tmp_path / "a.csv", content)
     second = write(tmp_path / "b.csv", "t,sensor,v\n0,enc,1\n")
     log = read_logs([first, second], SENSORS, sort=True)
-    # sorted: 0 0 0 0.5 1 1 1 ; the repeat in b.csv is in another file and is not flagged
-    expected = [False, True, False, False, False, True, True, False]
+    # sorted: 0 0 0 0.5 1 1 1; b.csv's row repeats a.csv's first (overlapping split logs)
+    expected = [False, True, False, False, False, True, True, True]
     np.testing.assert_array_equal(log.duplicate, expected)
-    assert log.n_duplicates == 3
-    warning = f"{first}: 3 exact duplicate row(s) (kept; the replay ledgers them as duplicate)"
-    assert warning in log.warnings
+    assert log.n_duplicates == 4
+    assert log.warnings == (
+        f"{first}: sorted by time; 2 row(s) moved",
+        f"{first}: 3 exact duplicate row(s) (kept; the replay ledgers them as duplicate)",
+        f"{second}: 1 row(s) exactly repeat rows of an earlier input file (kept; the replay ledgers them as duplicate)",
+        *(f"sensor {name!r}: no rows in any input file" for name in log.silent_sensors))
+    # the earlier file's row is the one kept, whichever the order of the rows' times
+    swapped = read_logs([second, first], SENSORS, sort=True)
+    np.testing.assert_array_equal(swapped.duplicate, [False, True, True, False, False, False, True, True])
+
+
+def test_a_reading_with_another_value_or_sigma_in_another_file_is_not_a_duplicate(tmp_path):
+    first = write(tmp_path / "a.csv", "t,sensor,v,sigma_v\n0,enc,1,\n1,enc,2,0.1\n")
+    second = write(tmp_path / "b.csv", "t,sensor,v,sigma_v\n0,enc,1.5,\n1,enc,2,0.2\n2,enc,3,\n")
+    log = read_logs([first, second], SENSORS)
+    assert not log.duplicate.any() and log.n_duplicates == 0
 
 
 def test_silent_sensors_empty_files_and_ignored_columns(tmp_path):

@@ -76,7 +76,8 @@ class LogData:
     unusable : numpy.ndarray, bool (n,)
         True for a reading of a row its mapping marks unusable (``inputs.<name>.unusable_rows``).
     duplicate : numpy.ndarray, bool (n,)
-        True for an exact repeat (same file, sensor, t, values, sigmas) of an earlier row.
+        True for an exact repeat (same sensor, t, values, sigmas) of an earlier row of its file
+        or of an earlier file.
     files : tuple of FileInfo
         The input files in the order given.
     warnings : tuple of str
@@ -161,15 +162,21 @@ def read_logs(paths, sensor_fields: dict, inputs=(), sort: bool = False, quality
     names = tuple(sensor_fields)
     counts = np.bincount(sensor, minlength=len(names))
     silent = tuple(name for name, count in zip(names, counts) if count == 0)
-    warnings.extend(f"sensor {name!r}: no rows in any input file" for name in silent)
+    t = _joined([e.t for e in events], np.float64)
+    values = _joined([e.values for e in events], np.float64, MAX_FIELDS)
+    sigmas = _joined([e.sigmas for e in events], np.float64, MAX_FIELDS)
+    file_index = _joined([np.full(len(e.t), i) for i, e in enumerate(events)], np.int32)
     flags = _joined(duplicate, bool)
+    if len(paths) > 1:
+        flags = _repeats_across_files(t, sensor, values, sigmas, file_index, flags, files, warnings)
+    warnings.extend(f"sensor {name!r}: no rows in any input file" for name in silent)
     return LogData(
-        t=_joined([e.t for e in events], np.float64),
+        t=t,
         sensor=sensor,
         sensor_names=names,
-        values=_joined([e.values for e in events], np.float64, MAX_FIELDS),
-        sigmas=_joined([e.sigmas for e in events], np.float64, MAX_FIELDS),
-        file_index=_joined([np.full(len(e.t), i) for i, e in enumerate(events)], np.int32),
+        values=values,
+        sigmas=sigmas,
+        file_index=file_index,
         row_index=_joined([e.row_index for e in events], np.int64),
         quality=_quality(events),
         unusable=_joined([e.unusable for e in events], bool),
@@ -209,7 +216,7 @@ def _read_file(path: Path, sensor_fields: dict, inputs, sort: bool, quality_fiel
         ignored = ", ".join(events.ignored)
         events = _with_warning(events, f"{where.path}: ignored columns: {ignored}")
     events, moved = _in_time_order(events, where, sort)
-    duplicate = _exact_repeats(events)
+    duplicate = _exact_repeats(events.t, events.sensor, events.values, events.sigmas)
     if duplicate.any():
         events = _with_warning(
             events,
@@ -247,17 +254,33 @@ def _in_time_order(events: FileEvents, where: Where, sort: bool) -> tuple:
     return _with_warning(events, f"{where.path}: sorted by time; {moved} row(s) moved"), moved
 
 
-def _exact_repeats(events: FileEvents) -> np.ndarray:
+def _repeats_across_files(t, sensor, values, sigmas, file_index, flags, files, warnings) -> np.ndarray:
+    """The duplicate flags with the events that exactly repeat an event of an earlier file
+    added (split logs that overlap), and a warning per file that has any."""
+    order = np.argsort(t, kind="stable")  # equal times keep the files' order: the first is kept
+    repeats = np.zeros(len(t), bool)
+    repeats[order] = _exact_repeats(t[order], sensor[order], values[order], sigmas[order])
+    across = repeats & ~flags
+    for i, count in enumerate(np.bincount(file_index[across], minlength=len(files))):
+        if count:
+            warnings.append(f"{files[i].path}: {int(count)} row(s) exactly repeat rows of an earlier input file "
+                            "(kept; the replay ledgers them as duplicate)")
+    flags = flags | across
+    flags.setflags(write=False)
+    return flags
+
+
+def _exact_repeats(t, sensor, values, sigmas) -> np.ndarray:
     """True for each event that repeats an earlier one exactly (sensor, t, values, sigmas).
 
     The events are in time order, so a repeat shares a run of equal times and its sensor with
     an earlier event: only such candidates are compared in full.
     """
-    flags = np.zeros(len(events.t), bool)
+    flags = np.zeros(len(t), bool)
     if not flags.size:
         return flags
-    run = np.cumsum(np.r_[True, events.t[1:] != events.t[:-1]])
-    run_sensor = run * (int(events.sensor.max()) + 1) + events.sensor
+    run = np.cumsum(np.r_[True, t[1:] != t[:-1]])
+    run_sensor = run * (int(sensor.max()) + 1) + sensor
     # events whose (time run, sensor) key occurs more than once: neighbours after a stable sort
     # of the keys (a sort, not a hash table: a long log's keys would need hundreds of MB)
     by_key = np.argsort(run_sensor, kind="stable")
@@ -269,8 +292,8 @@ def _exact_repeats(events: FileEvents) -> np.ndarray:
     if candidates.size:
         key = {"run_sensor": run_sensor[candidates]}
         for k in range(MAX_FIELDS):
-            key[f"value_{k}"] = events.values[candidates, k]
-            key[f"sigma_{k}"] = events.sigmas[candidates, k]
+            key[f"value_{k}"] = values[candidates, k]
+            key[f"sigma_{k}"] = sigmas[candidates, k]
         flags[candidates] = pd.DataFrame(key).duplicated(keep="first").to_numpy()
     return flags
 

@@ -854,21 +854,23 @@ def test_version_in_process_and_as_a_real_command():
     assert (done.returncode, done.stdout, done.stderr) == (0, expected, "")
 
 
-def test_console_script_is_main_which_freezes_the_collector_at_exit(tmp_path):
-    # main (the console script and python -m kalnav_cli) exits as cli does, after gc.freeze();
-    # cli itself, called in-process, leaves the collector alone
+def test_console_script_is_main_which_skips_the_interpreters_teardown(tmp_path):
+    # main (the console script and python -m kalnav_cli) ends the process with os._exit once
+    # stdout and stderr are flushed: no teardown (an atexit handler does not run), the same exit
+    # status and output as cli, which, called in-process, leaves the interpreter to end as usual
     pyproject = Path(__file__).resolve().parents[1] / "pyproject.toml"
     scripts = tomllib.loads(pyproject.read_text(encoding="utf-8"))["project"]["scripts"]
     assert scripts == {"kalnav": "kalnav_cli.cli.main:main"}
-    probe = ("import gc, sys\nfrom kalnav_cli.cli.main import {0}\nsys.argv = ['kalnav', *{1!r}]\n"
-             "try:\n    {0}()\nexcept SystemExit as end:\n    print(end.code, gc.get_freeze_count() > 0)\n")
-    runs = (("main", ["--version"], "0 True"), ("main", ["replay", "absent.csv", "--out", "run", "-q"], "1 True"),
-            ("cli", ["--version"], "0 False"))
-    for entry, argv, expected in runs:
+    probe = ("import atexit, sys\nfrom kalnav_cli.cli.main import {0}\n"
+             "atexit.register(lambda: print('teardown'))\nsys.argv = ['kalnav', *{1!r}]\n{0}()\n")
+    version = f"kalnav, version {kalnav_cli.__version__}\n"
+    refused = "kalnav: error: absent.csv: cannot read: No such file or directory\n"
+    runs = (("main", ["--version"], 0, version, ""), ("main", ["replay", "absent.csv", "--out", "run"], 1, "", refused),
+            ("cli", ["--version"], 0, version + "teardown\n", ""))
+    for entry, argv, code, stdout, stderr in runs:
         done = subprocess.run([sys.executable, "-c", probe.format(entry, argv)], capture_output=True, text=True,
                               timeout=120, check=False, cwd=tmp_path)
-        assert done.stdout.splitlines()[-1] == expected, done.stderr
-    assert not (tmp_path / "run").exists()
+        assert (done.returncode, done.stdout, done.stderr) == (code, stdout, stderr)
 
 
 def run_under_main(folder, imports: str, body: str):
@@ -889,6 +891,24 @@ def test_a_termination_signal_unwinds_the_command_and_leaves_no_staging_folder(t
                           "        os.kill(os.getpid(), signal.SIGTERM)\n"
                           "        time.sleep(30)")
     assert (done.returncode, done.stderr) == (128 + 15, "kalnav: terminated\n")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("signame, code, said", [("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted")])
+def test_a_second_signal_does_not_cut_the_clean_up_short(tmp_path, signame, code, said):
+    # the staging folder's removal is itself signalled (as `timeout` or an impatient user does):
+    # the second signal is ignored and the folder still goes
+    done = run_under_main(tmp_path, "import shutil\nfrom kalnav_cli.io.writers import RunWriter\n"
+                                    "real_rmtree = shutil.rmtree\n"
+                                    "def rmtree(*args, **kwargs):\n"
+                                    f"    os.kill(os.getpid(), signal.{signame})\n"
+                                    "    time.sleep(0.2)\n"
+                                    "    return real_rmtree(*args, **kwargs)\n"
+                                    "shutil.rmtree = rmtree",
+                          "    with RunWriter('run', 'parquet'):\n"
+                          f"        os.kill(os.getpid(), signal.{signame})\n"
+                          "        time.sleep(30)")
+    assert (done.returncode, done.stderr) == (code, f"kalnav: {said}\n")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -1,5 +1,9 @@
 """Tests of kalnav_cli.io.writers: run folders, table round trips, determinism, refusals."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pandas as pd
 import pyarrow as pa
@@ -205,6 +209,20 @@ def test_failure_part_way_leaves_no_partial_folder(tmp_path):
         write_run(out, {"states": columns()}, {"bad.json": {"p": object()}}, force=True)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
     assert sorted(p.name for p in out.iterdir()) == ["old.txt"]
+
+
+def test_staging_folders_left_by_dead_processes_are_removed_by_the_next_write(tmp_path):
+    done = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True,
+                          check=True)
+    dead = int(done.stdout)  # a process that has ended
+    stale = tmp_path / f".run.tmp-{dead}-abc"
+    live = tmp_path / f".run.tmp-{os.getpid()}-def"  # a concurrent write of this process: kept
+    other = tmp_path / f".run2.tmp-{dead}-ghi"  # another target's: kept
+    for folder in (stale, live, other):
+        folder.mkdir()
+        (folder / "states.parquet").write_text("partial")
+    write_run(tmp_path / "run", {"states": columns()}, {})
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name, "run"])
 
 
 @pytest.mark.parametrize(

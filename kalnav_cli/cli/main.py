@@ -4,7 +4,7 @@ Exit status: 0 success, 1 a data, config or runtime error (one-line message nami
 row or key), 2 a usage error (click's own).
 """
 
-import gc
+import os
 import signal
 import sys
 import traceback
@@ -45,26 +45,50 @@ def cli(ctx, debug):
 def main():
     """The ``kalnav`` console script and ``python -m kalnav_cli``: :func:`cli`, ending the process.
 
-    Before the interpreter's teardown, the objects still alive are frozen out of the garbage
-    collector (:func:`gc.freeze`): they are freed by reference counting all the same, and the
-    collector's passes over them at exit took 0.3 s of a 3 s replay (1-hour bench log; README:
-    Performance). Called in-process (tests), use :func:`cli`: it leaves the collector alone.
+    The process ends with :func:`os._exit` once the command has returned and stdout and stderr
+    are flushed, skipping the interpreter's teardown: the command has closed its files and
+    joined its writer threads by then, and the teardown only cost time (the garbage
+    collector's passes took 0.3 s of a 3 s replay of the 1-hour bench log; README: Performance)
+    and, now and then, the exit status: pyarrow's thread pool torn down at exit while one of
+    its threads still ran aborted the process (``terminate called without an active
+    exception``, exit status 134, about 1 run in 30 of a refused log on a loaded machine; a
+    known pyarrow problem, apache/arrow#34314). Called in-process (tests), use :func:`cli`.
 
-    A termination signal (SIGTERM, as ``kill`` and job schedulers send) ends the command as
-    Ctrl-C does, by an exception: the run folder being written is removed with its staging
-    folder (killed outright, the staging folders were left behind). Exit status 128 + 15.
+    A termination signal (SIGTERM, as ``kill`` and job schedulers send) or an interrupt (SIGINT,
+    Ctrl-C) ends the command by an exception: the run folder being written is removed with its
+    staging folder. Further signals are ignored while that clean-up runs (a second one cut it
+    short, leaving the staging folder, and could crash the interpreter at exit while a writer
+    thread was still running). Exit status 128 + the signal number (143, 130).
     """
     signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGINT, _terminate)
     try:
         cli()
-    finally:
-        gc.freeze()
+        status = 0
+    except SystemExit as done:
+        status = _exit_status(done.code)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
+
+
+def _exit_status(code) -> int:
+    """The process exit status of ``SystemExit(code)``, as the interpreter would make it (a
+    message is printed on stderr, status 1)."""
+    if code is None:
+        return 0
+    if isinstance(code, int):
+        return code
+    print(code, file=sys.stderr)
+    return 1
 
 
 def _terminate(signum, _frame):
-    """SIGTERM handler of :func:`main`: unwind the command (its ``finally`` and ``with`` blocks
-    clean up), then exit with 128 + the signal number."""
-    click.echo("kalnav: terminated", err=True)
+    """SIGTERM and SIGINT handler of :func:`main`: ignore both from now on, unwind the command
+    (its ``finally`` and ``with`` blocks clean up), then exit with 128 + the signal number."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    click.echo("kalnav: interrupted" if signum == signal.SIGINT else "kalnav: terminated", err=True)
     sys.exit(128 + signum)
 
 

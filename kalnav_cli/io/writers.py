@@ -6,6 +6,7 @@ so a failure never leaves a partial folder. Identical inputs give identical byte
 written by pyarrow with fixed options and no pandas metadata, JSON with a fixed layout.
 """
 
+import glob
 import json
 import math
 import os
@@ -115,7 +116,9 @@ class RunWriter:
     def __enter__(self):
         try:
             self.target.parent.mkdir(parents=True, exist_ok=True)
-            self.staging = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.tmp-", dir=self.target.parent))
+            remove_stale_staging(self.target)
+            self.staging = Path(tempfile.mkdtemp(prefix=f".{self.target.name}.tmp-{os.getpid()}-",
+                                                 dir=self.target.parent))
             # mkdtemp makes the folder private (0700); a run folder gets the usual umask permissions
             self.staging.chmod(0o777 & ~_current_umask())
         except OSError as exc:
@@ -267,6 +270,31 @@ def _check_names(tables: dict, documents: dict, extension: str):
             raise OutputError(f"output file name {name!r} is not a plain file name")
         if name in names[:i]:
             raise OutputError(f"output file name {name!r} is used twice")
+
+
+def remove_stale_staging(target: Path) -> list:
+    """Remove the staging folders of ``target`` (``.NAME.tmp-PID-*`` beside it) that a process
+    no longer running left behind: killed outright (SIGKILL, a power cut), a writer cannot
+    clean up. Those of running processes, a concurrent write, are left alone. Returns the
+    folders removed."""
+    removed = []
+    for entry in sorted(target.parent.glob(f".{glob.escape(target.name)}.tmp-*")):
+        pid = entry.name[len(target.name) + 6:].partition("-")[0]
+        if entry.is_dir() and not entry.is_symlink() and pid.isdigit() and not _running(int(pid)):
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+    return removed
+
+
+def _running(pid: int) -> bool:
+    """Whether a process ``pid`` exists (one of another user's counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _swap_in(staging: Path, target: Path):

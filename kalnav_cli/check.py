@@ -398,6 +398,10 @@ def _file_changes(recorded: dict, hashes: dict):
             yield name
 
 
+def _files_text(files) -> str:
+    return ", ".join(f"{f['path']} (sha256 {f['sha256'][:12]})" for f in files)
+
+
 def _provenance_notes(recorded: dict, manifest: dict) -> list:
     notes = []
     if manifest["config_sha256"] != recorded["config_sha256"]:
@@ -405,8 +409,8 @@ def _provenance_notes(recorded: dict, manifest: dict) -> list:
                      f"vs {recorded['config_sha256'][:12]})")
     inputs = [{"path": f["path"], "sha256": f["sha256"]} for f in manifest["inputs"]]
     if [f["sha256"] for f in inputs] != [f["sha256"] for f in recorded["inputs"]]:
-        notes.append("the input files differ from the baseline's: "
-                     + ", ".join(f["path"] for f in inputs) + " vs " + ", ".join(f["path"] for f in recorded["inputs"]))
+        notes.append(f"the input files differ from the baseline's: {_files_text(inputs)} vs "
+                     f"{_files_text(recorded['inputs'])}")
     if manifest["kalnav_version"] != recorded["kalnav_version"]:
         notes.append(f"kalnav {manifest['kalnav_version']} (baseline: {recorded['kalnav_version']})")
     return notes

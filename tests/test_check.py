@@ -191,7 +191,9 @@ def test_a_shorter_run_is_a_regression_that_names_the_uncovered_times(drive, tmp
     out = kalnav("check", tmp_path / "short", "--baseline", drive / "golden", code=1).stdout
     assert "  REGRESSION: the run's states cover t = 0.000 to 30.000 s, the baseline's 0.000 to 60.000 s: " \
            "30 baseline rows not compared\n" in out
-    assert "note: the input files differ from the baseline's" in out
+    short_hash = file_sha256(tmp_path / "short.parquet")[:12]
+    assert f"note: the input files differ from the baseline's: {tmp_path / 'short.parquet'} (sha256 {short_hash}) vs " \
+           in out
 
 
 def test_usage_problems_exit_2(drive, tmp_path):

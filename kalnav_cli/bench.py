@@ -47,20 +47,23 @@ BENCH_SENSORS = ("encoder", "steering", "ahrs", "gps")
 BENCH_PREDICT_STEP_S = 0.01
 
 #: The ``kalnav`` command in a child process (its console script's function, ``main``), which
-#: reports its peak memory at exit: the process's own high-water mark (``VmHWM``). On Linux
+#: reports its peak memory as it ends (``main`` ends the process with ``os._exit``, wrapped
+#: here): the process's own high-water mark (``VmHWM``). On Linux
 #: ``ru_maxrss`` of a child started by (v)fork and exec keeps the parent's resident size at the
 #: fork, here the bench's own loaded log, so it read about 1 GiB whatever the replay used.
 _CHILD = """
-import atexit, json, resource, sys
+import json, os, resource, sys
 from kalnav_cli.cli.main import main
-def report_peak():
+end_process = os._exit
+def report_peak_and_end(status):
     try:
-        with open("/proc/self/status") as status:
-            peak_kib = next(int(line.split()[1]) for line in status if line.startswith("VmHWM:"))
+        with open("/proc/self/status") as status_file:
+            peak_kib = next(int(line.split()[1]) for line in status_file if line.startswith("VmHWM:"))
     except (OSError, StopIteration):
         peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
-    print(json.dumps({"peak_mib": peak_kib / 1024}))
-atexit.register(report_peak)
+    print(json.dumps({"peak_mib": peak_kib / 1024}), flush=True)
+    end_process(status)
+os._exit = report_peak_and_end  # main ends the process with os._exit, after the command
 sys.argv = ["kalnav", *sys.argv[1:]]
 main()
 """

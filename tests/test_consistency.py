@@ -5,6 +5,14 @@ the built-in default config. The test is the classical one (Bar-Shalom): average
 NEES is chi-square with ``N_RUNS * 8`` degrees of freedom divided by ``N_RUNS``, and each
 sensor's NIS chi-square with ``N_RUNS * m`` over ``N_RUNS``; the grand means over runs and time
 must lie inside those two-sided 95% bands.
+
+That band takes each run's time-averaged NIS as one draw, so it is wide (about 0.59 to 1.48 for
+one dof). Pooled over every reading of the 20 runs, the band is about +-1-2 %, and there the
+built-in tuning is conservative for every sensor (measured 2026-12-24: gyro 0.62, encoder 0.88,
+steering 0.91, Doppler 0.94, compass 0.94, AHRS 2.74 of 3, GPS 2.93 of 3): its process noise is
+Kelly's bound on the vehicle's accelerations, not the clean drive's actual ones, and the mean is
+over accepted readings (the gate cuts the tail). The pooled test below asserts the direction that
+matters, no sensor over-confident, and a floor of half the dof against a tuning gone slack.
 """
 
 import numpy as np
@@ -72,3 +80,14 @@ def test_errors_are_explained_by_sigma(monte_carlo):
         ratios.append(np.sqrt(np.mean((errors / sigma) ** 2, axis=0)))
     worst = np.max(np.mean(ratios, axis=0))
     assert worst < 1.5
+
+
+@pytest.mark.parametrize("sensor", ["encoder", "doppler", "steering", "gyro", "compass", "ahrs", "gps"])
+def test_pooled_nis_of_each_sensor_is_not_over_confident(monte_carlo, sensor):
+    per_run = [result.summary["sensors"][sensor] for result, _, _ in monte_carlo]
+    n = sum(s["readings_accepted"] for s in per_run)
+    nis = sum(s["mean_nis"] * s["readings_accepted"] for s in per_run) / n
+    dof = sum(s["mean_dof"] * s["readings_accepted"] for s in per_run)
+    upper = chi2.ppf(0.975, dof) / n
+    print(f"{sensor}: pooled mean NIS {nis:.3f} over {n} readings (upper 97.5% bound {upper:.3f})")
+    assert 0.5 * dof / n <= nis <= upper

@@ -229,7 +229,10 @@ PROCESS_NOISE = Table("process_noise", "Per-step process noise of the body-frame
         "spectral densities q = sigma(T)^2 / T and integrated over each real step, so the "
         "tuning does not depend on how finely time is sliced.", "s", Range(0, 10, low_open=True)),
     Key("a_max_mps2", NUMBER, 1.0,
-        "Largest acceleration of the vehicle; must bound the real accelerations.", "m/s^2", gt(0)),
+        "Kelly's largest acceleration of the vehicle, read as white noise: the velocity's sigma grows "
+        "as a_max sqrt(t T) (T = sigma_step_s), so an acceleration held near a_max for seconds, with "
+        "no speed sensor to follow it, outruns the filter; set it well above the sustained "
+        "accelerations, not at them (README: The filter).", "m/s^2", gt(0)),
     Key("a_weights", VECTOR3, (0.1, 1.0, 0.3),
         "Weights of a_max along body x, y, z.", "", ge(0)),
     Key("omega_max_degps", NUMBER, 15.0, "Largest angular rate of the vehicle.", "deg/s", gt(0)),

@@ -16,12 +16,12 @@ from filter_runs import clean_drive, replay_log
 from kalnav_cli.alterations import parse_alterations
 from kalnav_cli.config import load_config
 from kalnav_cli.core.angles import wrap
-from kalnav_cli.core.state import N_STATES, V, YAW
+from kalnav_cli.core.state import N_STATES, STATE_NAMES, V, YAW
 from kalnav_cli.replay import records
 from kalnav_cli.replay.engine import ledger_rows, run_filter
 from kalnav_cli.replay.filter_events import filter_event_records, filter_event_warnings
 from kalnav_cli.replay.policy import FAIL_RECOVERY, RECOVERY_REINITIALISE, loop_options, sensor_policy
-from kalnav_cli.replay.supervision import _recover, matching_factor
+from kalnav_cli.replay.supervision import _recover, matching_factor, recovered_states
 from kalnav_cli.sim import faults
 from kalnav_cli.truth import state_errors, truth_at
 from test_engine import sensor_table
@@ -149,7 +149,7 @@ def test_a_lone_gps_step_is_followed_when_the_jump_test_is_off(folder):
     run = replay_log(folder / "step_followed", log, ["filter.failure.jump_nis=0"])
     first, second = run.kinds(*FAILURE_KINDS)
     assert (first["kind"], first["sensor"], first["t"]) == ("divergence", "gps", 104.0)
-    assert first["states"] == ["x", "y", "z"] and first["recovery"] == "inflate" and first["factor"] > 100
+    assert first["states"] == ["x", "y", "z", "yaw"] and first["recovery"] == "inflate" and first["factor"] > 100
     assert (second["kind"], second["t"]) == ("divergence", 116.0)
     error = run.horizontal_error(truth)
     t = run.states["t"]
@@ -250,15 +250,16 @@ def test_recoveries_scale_only_the_measured_states_and_keep_p_positive_semi_defi
     P = A @ A.T + np.eye(N_STATES)
     measured = np.zeros(N_STATES, dtype=bool)
     measured[:3] = True
+    states = 0b111  # bits of x, y, z
     options = loop_options(failure=DEFAULT_FAILURE)
     inflated = P.copy()
-    assert _recover(inflated, measured, 4.0, options, np.ones(N_STATES)) == 10.0  # the floor
+    assert _recover(inflated, states, 4.0, options, np.ones(N_STATES)) == 10.0  # the floor
     D = np.diag(np.where(measured, math.sqrt(10.0), 1.0))
     np.testing.assert_allclose(inflated, D @ P @ D, rtol=1e-14)
-    assert _recover(P.copy(), measured, 250.0, options, np.ones(N_STATES)) == 250.0
+    assert _recover(P.copy(), states, 250.0, options, np.ones(N_STATES)) == 250.0
     options[FAIL_RECOVERY] = RECOVERY_REINITIALISE
     reset = P.copy()
-    _recover(reset, measured, 2.0, options, np.full(N_STATES, 100.0))
+    _recover(reset, states, 2.0, options, np.full(N_STATES, 100.0))
     np.testing.assert_array_equal(reset[:3, 3:], 0.0)
     # the larger of the initial variance and k P_ii (k = the floor 10 here)
     np.testing.assert_array_equal(reset[:3, :3], np.diag(np.maximum(100.0, 10.0 * np.diag(P)[:3])))
@@ -266,6 +267,13 @@ def test_recoveries_scale_only_the_measured_states_and_keep_p_positive_semi_defi
     np.testing.assert_array_equal(reset[3:, 3:], P[3:, 3:])
     for M in (inflated, reset):
         assert np.linalg.eigvalsh(M).min() > 0.0
+
+
+def test_a_position_sensors_recovery_covers_the_yaw_too():
+    # a position off after dead reckoning is the integral of a heading off
+    measured, _, _ = sensor_policy(["gps", "survey", "compass", "encoder"], [np.nan] * 4)
+    names = [[STATE_NAMES[i] for i in range(N_STATES) if (recovered_states(measured, s) >> i) & 1] for s in range(4)]
+    assert names == [["x", "y", "z", "yaw"], ["x", "y", "z", "yaw"], ["yaw"], ["v"]]
     # one sigma: (nu^2 - R) / HPH for each component, the largest
     comps = np.array([0, 2])  # the reading's fields 0 and 2; R = sigma^2 = 1 and 0.5
     sigma = np.array([1.0, np.nan, math.sqrt(0.5)])

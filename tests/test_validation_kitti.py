@@ -117,7 +117,8 @@ def test_max_error_in_the_60_s_outage(folder, drive):
         "(2.7 m off: 1.4 s without a speed reading before the fitted fixes), the recovery after the outage and the runs after the "
         "interpolated gaps in turns (errors to 3-5 m for a few s)"))),
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 1.97 m (2.42 m with the failure check's five gated fixes in a row, 2.45 m with the start "
+        "measured 1.91 m (1.97 m with the position alone recovered at the divergences, 2.42 m with the failure "
+        "check's five gated fixes in a row, 2.45 m with the start "
         "from the first fix as well, 2.56 m without the lags): from 89.9 to 100.4 s the OXTS moves the car "
         "27 m sideways (vl down to -2.9 m/s with wu = 0 and no lateral acceleration: its own correction), "
         "which vf and wu cannot follow: the fixes are gated until the failure check trips (errors to 13 m "
@@ -133,7 +134,8 @@ def test_rms_error_outside_the_outage(folder, drive):
     "0033",  # measured 0.994 (0.946 without the lags of vf and wu, 0.905 with Kelly's lateral weight 0.1)
     "0027",  # measured 0.973 (0.944 without the lags, 0.820 before process_noise.rate_gap_s)
     pytest.param("0028", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured 0.757 (0.773 with five gated fixes in a row to trip the failure check, 0.686 without "
+        "measured 0.765 (0.757 with the position alone recovered at the divergences, 0.773 with five gated "
+        "fixes in a row to trip the failure check, 0.686 without "
         "the lags): the OXTS's 27 m sideways move at 90-100 s and the 15 s after it, and offsets of "
         "1.5-3 m (120-190 s: to the south whichever way the car heads; 300-350, 430-470 s) against a "
         "position sigma of 0.5-0.8 m where the OXTS is in posmode 4 (0.5-1 m accuracy) and its position moves along track apart from vf "

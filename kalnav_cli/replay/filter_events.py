@@ -22,11 +22,10 @@ event kind carries in ``values[0..5]``:
 
 import math
 
-import numpy as np
-
 from kalnav_cli.core.state import STATE_NAMES
 from kalnav_cli.replay import records
 from kalnav_cli.replay.policy import FAIL_RECOVERY, RECOVERY_NAMES
+from kalnav_cli.replay.supervision import recovered_states
 
 #: Record kinds that are warnings (:func:`filter_event_warnings`); ``zupt`` records are not.
 WARNING_KINDS = ("sensor_failed", "sensor_reenabled", "divergence", "pitch_clamped")
@@ -80,7 +79,7 @@ def filter_event_records(out, sensor_names) -> list:
         elif kind == records.SENSOR_DISABLED:
             # frozen_output: the states recovered, those the gated sensor measures; jump: those
             # it was judged on
-            states = (_states(out, events["other"][k]) if cause == "frozen_output"
+            states = (_recovered(out, events["other"][k]) if cause == "frozen_output"
                       else _state_names(events["states"][k]))
             result.append(_failed(t, sensor, other, cause, v, states))
         elif kind == records.SENSOR_REENABLED:
@@ -89,7 +88,7 @@ def filter_event_records(out, sensor_names) -> list:
                            "message": f"sensor '{sensor}' re-enabled at t = {t:.2f} s: {int(v[0])} probation "
                                       f"readings in a row passed the gate (disabled at t = {v[1]:.2f} s)"})
         elif kind == records.DIVERGENCE:
-            result.append(_divergence(t, sensor, other, cause, v, _states(out, events["sensor"][k]),
+            result.append(_divergence(t, sensor, other, cause, v, _recovered(out, events["sensor"][k]),
                                       _state_names(events["states"][k]), recovery))
         elif kind == records.PITCH_CLAMPED:
             result.append({"kind": "pitch_clamped", "t": t, "clamps": int(v[0]), "pitch_rad": v[1], "limit_rad": v[2],
@@ -105,9 +104,9 @@ def filter_event_warnings(event_records) -> list:
     return [record["message"] for record in event_records if record["kind"] in WARNING_KINDS]
 
 
-def _states(out, sensor_index) -> list:
-    """Names of the states a sensor measures."""
-    return [STATE_NAMES[i] for i in np.flatnonzero(out["sensor_measured"][sensor_index])]
+def _recovered(out, sensor_index) -> list:
+    """Names of the states a recovery from a sensor's divergence covers (:func:`recovered_states`)."""
+    return _state_names(recovered_states(out["sensor_measured"], int(sensor_index)))
 
 
 def _state_names(bits) -> list:
@@ -164,7 +163,7 @@ def _failed(t, sensor, other, cause, v, states) -> dict:
 
 
 def _divergence(t, sensor, other, cause, v, states, judged, recovery) -> dict:
-    """A ``divergence`` record: ``states`` recovered (those the sensor measures), ``judged`` the
+    """A ``divergence`` record: ``states`` recovered (:func:`recovered_states`), ``judged`` the
     ones its tripping reading was off in, ``other`` a peer gated with it (or None)."""
     done = (f"P inflated x{v[5]:.3g} on {', '.join(states)}" if recovery == "inflate"
             else f"{', '.join(states)} re-initialised (variance x{v[5]:.3g}, at least the initial variance)")

@@ -25,9 +25,10 @@ measuring one of the states the tripping reading is off in, :func:`off_states`, 
   judged against the filter it pulls, for example after an outage), and it recovers as
   configured, by inflating P or by re-initialising those states; no sensor is disabled.
 
-A recovery works on the states the tripped sensor measures, with a factor large enough for the
-tripping reading to be one sigma off (:func:`matching_factor`), at least ``inflate_factor``;
-after it every sensor's counts start again.
+A recovery works on the states the tripped sensor measures, and for a position sensor on the
+yaw too (:func:`recovered_states`), with a factor large enough for the tripping reading to be
+one sigma off (:func:`matching_factor`), at least ``inflate_factor``; after it every sensor's
+counts start again.
 
 A disabled sensor's readings are ledgered ``sensor_failed``. After ``probation_s`` they are
 tested against the gate without being applied, and ``probation_passes`` passes in a row
@@ -41,7 +42,7 @@ reference counting (:func:`~kalnav_cli.core.jit.jit_loop`): nothing here may all
 import math
 
 from kalnav_cli.core.jit import jit, jit_cold
-from kalnav_cli.core.state import N_STATES
+from kalnav_cli.core.state import N_STATES, X, YAW
 from kalnav_cli.replay import records
 from kalnav_cli.replay.policy import (
     FAIL_CONSECUTIVE, FAIL_INFLATE, FAIL_JUMP_GAP_S, FAIL_JUMP_NIS, FAIL_PROBATION_PASSES, FAIL_RECOVERY,
@@ -189,8 +190,9 @@ def matching_factor(nu, S, sigma, comps, n):
 
 
 @jit
-def _recover(P, measured_s, k_match, options, reset_variance):
-    """Recover the states ``measured_s`` of P from a divergence; returns the factor k.
+def _recover(P, states, k_match, options, reset_variance):
+    """Recover the states ``states`` (bits, :func:`recovered_states`) of P from a divergence;
+    returns the factor k.
 
     ``k = max(inflate_factor, k_match)``. inflate: ``P <- D P D`` with ``D = diag(sqrt k)`` on
     those states and 1 elsewhere (their variances times k, correlations kept; P stays positive
@@ -202,16 +204,16 @@ def _recover(P, measured_s, k_match, options, reset_variance):
     if options[FAIL_RECOVERY] == RECOVERY_INFLATE:
         root = math.sqrt(k)
         for i in range(N_STATES):
-            if measured_s[i]:
+            if (states >> i) & 1:
                 for j in range(P.shape[0]):
                     P[i, j] *= root
         for j in range(N_STATES):
-            if measured_s[j]:
+            if (states >> j) & 1:
                 for i in range(P.shape[0]):
                     P[i, j] *= root
         return k
     for i in range(N_STATES):
-        if measured_s[i]:
+        if (states >> i) & 1:
             variance = max(reset_variance[i], k * P[i, i])
             for j in range(P.shape[0]):
                 P[i, j] = 0.0
@@ -258,7 +260,7 @@ def handle_trip(cause, s, e, t, nu, S, H_rows, gate_1, sigma, comps, n, guard, m
     run, in_window, filled = guard[s, G_RUN], guard[s, G_WINDOW_GATED], guard[s, G_FILLED]
     if frozen >= 0:
         # the filter followed the frozen sensor: the states s measures are off
-        k = _recover(P, measured[s], k_match, options, reset_variance)
+        k = _recover(P, recovered_states(measured, s), k_match, options, reset_variance)
         add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, frozen, s, e, records.CAUSE_FROZEN, off, t,
                    guard[frozen, G_REPEATS], guard[frozen, G_VALUE], guard[frozen, G_CHANGED_AT], run, since, k)
         _disable(guard, frozen, t)
@@ -274,11 +276,26 @@ def handle_trip(cause, s, e, t, nu, S, H_rows, gate_1, sigma, comps, n, guard, m
                    math.nan)
         _disable(guard, s, t)
     else:
-        k = _recover(P, measured[s], k_match, options, reset_variance)
+        k = _recover(P, recovered_states(measured, s), k_match, options, reset_variance)
         add_record(rec_i, rec_f, carry, slot, records.DIVERGENCE, s, corroborator, e, cause, off, t,
                    run, in_window, filled, guard[s, G_LAST_NIS], since, k)
         for g in range(measured.shape[0]):
             _reset_counts(guard, g)
+
+
+@jit
+def recovered_states(measured, s):
+    """The states a recovery from sensor ``s``'s divergence covers, as bits: those it measures,
+    and for a position sensor the yaw as well (a position off after dead reckoning is the
+    integral of a heading off: recovering the position alone leaves the wrong heading confident,
+    and the fixes are gated again and again)."""
+    states = 0
+    for i in range(N_STATES):
+        if measured[s, i]:
+            states |= 1 << i
+    if measured[s, X]:
+        states |= 1 << YAW
+    return states
 
 
 @jit

@@ -74,7 +74,7 @@ def test_builtin_default_is_the_sample_vehicle():
     }
     assert dict(cfg.inputs) == {}
     assert cfg.filter.zupt == ZuptConfig(enabled=True, dwell_s=1.0, sigma_speed_mps=0.01, sigma_yaw_rate_degps=0.05,
-                                         max_silence_s=2.0)
+                                         max_silence_s=0.0)
     assert cfg.filter.failure == FailureConfig(
         enabled=True, max_consecutive_gated=5, min_gated_s=2.0, window_readings=50, max_gated_fraction=0.5,
         jump_nis=100.0, jump_gap_s=3.0, recovery="inflate", inflate_factor=10.0, probation_s=30.0, probation_passes=10)

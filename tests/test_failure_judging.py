@@ -67,7 +67,7 @@ def trip(peer_run=0.0, peer_read_at=10.0, peer_accepted_at=5.0, accepts=20.0, ty
 
 
 def test_a_lone_jump_after_a_lock_disables_the_sensor():
-    record, guard = trip()
+    record, guard = trip()  # 20 readings accepted since a recovery
     assert (record[R_KIND], record[R_SENSOR], record[R_OTHER], record[R_CAUSE]) == (
         records.SENSOR_DISABLED, 0, -1, records.CAUSE_JUMP)
     assert record[R_STATES] == bits(WZ)
@@ -77,6 +77,7 @@ def test_a_peer_gated_as_well_makes_it_a_divergence_naming_the_peer():
     record, guard = trip(peer_run=3.0)
     assert (record[R_KIND], record[R_SENSOR], record[R_OTHER]) == (records.DIVERGENCE, 0, 1)
     assert guard[0, G_STATUS] == 0.0  # nothing disabled
+    assert (guard[:, G_ACCEPTS] == 0.0).all()  # the lock counts start again
 
 
 def test_a_peer_whose_gated_run_is_older_than_the_span_does_not_count():
@@ -91,9 +92,16 @@ def test_a_peer_that_passed_disables_the_sensor():
 
 
 @pytest.mark.parametrize("accepts", [0.0, 4.0])
-def test_no_jump_before_a_lock_of_max_consecutive_gated_accepted_readings(accepts):
-    record, _ = trip(accepts=accepts)  # just after a recovery or a re-enabling
+def test_after_a_recovery_no_jump_before_a_lock_of_max_consecutive_gated_accepted_readings(accepts):
+    record, _ = trip(accepts=accepts)  # 0 or 4 readings accepted since the last recovery
     assert record[R_KIND] == records.DIVERGENCE and record[R_OTHER] == -1
+
+
+def test_before_any_recovery_a_jump_needs_no_lock():
+    # a multipath step at start-up, 2 fixes in: the GPS is disabled, not followed (followed, the
+    # good fixes after the step would be the ones judged to jump)
+    record, _ = trip(accepts=np.nan)
+    assert (record[R_KIND], record[R_CAUSE]) == (records.SENSOR_DISABLED, records.CAUSE_JUMP)
 
 
 def test_a_sensor_measuring_other_states_does_not_judge():

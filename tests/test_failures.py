@@ -267,18 +267,24 @@ def test_recoveries_scale_only_the_measured_states_and_keep_p_positive_semi_defi
     np.testing.assert_array_equal(reset[3:, 3:], P[3:, 3:])
     for M in (inflated, reset):
         assert np.linalg.eigvalsh(M).min() > 0.0
-
-
-def test_a_position_sensors_recovery_covers_the_yaw_too():
-    # a position off after dead reckoning is the integral of a heading off
-    measured, _, _ = sensor_policy(["gps", "survey", "compass", "encoder"], [np.nan] * 4)
-    names = [[STATE_NAMES[i] for i in range(N_STATES) if (recovered_states(measured, s) >> i) & 1] for s in range(4)]
-    assert names == [["x", "y", "z", "yaw"], ["x", "y", "z", "yaw"], ["yaw"], ["v"]]
     # one sigma: (nu^2 - R) / HPH for each component, the largest
     comps = np.array([0, 2])  # the reading's fields 0 and 2; R = sigma^2 = 1 and 0.5
     sigma = np.array([1.0, np.nan, math.sqrt(0.5)])
     assert matching_factor(np.array([3.0, 1.0]), np.array([2.0, 1.0]), sigma, comps, 2) == pytest.approx(8.0)
     assert matching_factor(np.array([0.1]), np.array([1.0]), sigma[2:], np.array([0]), 1) == 1.0
+
+
+def test_a_recovery_covers_the_states_off_and_with_a_horizontal_position_the_yaw():
+    # a position off after dead reckoning is the integral of a heading off
+    measured, _, _ = sensor_policy(["gps", "ahrs"], [np.nan] * 2)
+
+    def names(sensor, *states):
+        bits = recovered_states(sum(1 << STATE_NAMES.index(name) for name in states), measured, sensor)
+        return [name for i, name in enumerate(STATE_NAMES) if (bits >> i) & 1]
+
+    assert names(0, "x") == names(0, "y") == ["x", "y", "z", "yaw"]
+    assert names(0, "z") == ["z"]  # a height off says nothing of the heading
+    assert names(1, "pitch") == ["pitch"] and names(1, "roll", "yaw") == ["roll", "yaw"]
 
 
 def test_compiled_and_uncompiled_loops_agree_through_zupt_failures_and_the_control_track(tmp_path):

@@ -165,10 +165,11 @@ FILTER_ZUPT = Table("filter.zupt", "Zero-velocity updates (SPEC 11.5; README: Ze
     Key("sigma_speed_mps", NUMBER, 0.01, "Standard deviation of the v = 0 pseudo-measurement.", "m/s", gt(0)),
     Key("sigma_yaw_rate_degps", NUMBER, 0.05, "Standard deviation of the wz = 0 pseudo-measurement.",
         "deg/s", gt(0)),
-    Key("max_silence_s", NUMBER, 2.0,
+    Key("max_silence_s", NUMBER, 0.0,
         "Leave zero-velocity mode when no speed reading has come for longer than this (the speed "
-        "sensors went silent, or were disabled, while stopped: the car may have moved off unseen); "
-        "0: never.", "s", ge(0)),
+        "sensors went silent, or were disabled, while stopped: the car may have moved off unseen). "
+        "0 (default): never, for speed sensors that report only on change; for sensors that report "
+        "at a steady rate, set a few of their intervals.", "s", ge(0)),
 ))
 
 FILTER_FAILURE = Table("filter.failure", "Failing sensors and divergence (SPEC 11.4; README: Failing sensors "

@@ -79,7 +79,7 @@ def filter_event_records(out, sensor_names) -> list:
         elif kind == records.SENSOR_DISABLED:
             # frozen_output: the states recovered, those the gated sensor measures; jump: those
             # it was judged on
-            states = (_recovered(out, events["other"][k]) if cause == "frozen_output"
+            states = (_recovered(out, events, k, events["other"][k]) if cause == "frozen_output"
                       else _state_names(events["states"][k]))
             result.append(_failed(t, sensor, other, cause, v, states))
         elif kind == records.SENSOR_REENABLED:
@@ -88,7 +88,7 @@ def filter_event_records(out, sensor_names) -> list:
                            "message": f"sensor '{sensor}' re-enabled at t = {t:.2f} s: {int(v[0])} probation "
                                       f"readings in a row passed the gate (disabled at t = {v[1]:.2f} s)"})
         elif kind == records.DIVERGENCE:
-            result.append(_divergence(t, sensor, other, cause, v, _recovered(out, events["sensor"][k]),
+            result.append(_divergence(t, sensor, other, cause, v, _recovered(out, events, k, events["sensor"][k]),
                                       _state_names(events["states"][k]), recovery))
         elif kind == records.PITCH_CLAMPED:
             result.append({"kind": "pitch_clamped", "t": t, "clamps": int(v[0]), "pitch_rad": v[1], "limit_rad": v[2],
@@ -104,9 +104,10 @@ def filter_event_warnings(event_records) -> list:
     return [record["message"] for record in event_records if record["kind"] in WARNING_KINDS]
 
 
-def _recovered(out, sensor_index) -> list:
-    """Names of the states a recovery from a sensor's divergence covers (:func:`recovered_states`)."""
-    return _state_names(recovered_states(out["sensor_measured"], int(sensor_index)))
+def _recovered(out, events, k, judged) -> list:
+    """Names of the states the recovery of record ``k`` covered (:func:`recovered_states`), the
+    tripped sensor being ``judged``."""
+    return _state_names(recovered_states(int(events["states"][k]), out["sensor_measured"], int(judged)))
 
 
 def _state_names(bits) -> list:
@@ -122,7 +123,8 @@ def _close_zupt(record, t_end, left_by, silent_since=None):
     if silent_since is not None:
         until = f"until t = {t_end:.2f} s (no speed reading since t = {silent_since:.2f} s)"
     else:
-        until = f"until t = {t_end:.2f} s" + (f" ('{left_by}' rose above its threshold)" if left_by else " (end of run)")
+        cause = f" ('{left_by}' rose above its threshold)" if left_by else " (end of run)"
+        until = f"until t = {t_end:.2f} s{cause}"
     record["message"] = (f"zero-velocity mode from t = {record['t']:.2f} s ('{record['entered_by']}' completed the "
                          f"dwell) {until}")
 

@@ -16,8 +16,8 @@ measuring one of the states the tripping reading is off in, :func:`off_states`, 
   follows a stuck sensor gates the healthy one, and the states it corrupted are recovered;
 * no peer passed and none is being gated as well (its latest reading, in the span, gated), but
   the sensor *jumped*: its run of gated readings began within ``jump_gap_s`` of an accepted
-  reading, with a NIS of at least ``jump_nis``, after at least ``max_consecutive_gated``
-  accepted readings since the counts last started. The filter cannot have drifted that far
+  reading, with a NIS of at least ``jump_nis``, and after a recovery only once
+  ``max_consecutive_gated`` readings have been accepted since. The filter cannot have drifted that far
   between two readings, so the sensor is disabled (cause ``jump``), not followed. A peer gated
   at the same time says the filter did (a manoeuvre the process noise did not allow for):
   that is a divergence;
@@ -25,8 +25,8 @@ measuring one of the states the tripping reading is off in, :func:`off_states`, 
   judged against the filter it pulls, for example after an outage), and it recovers as
   configured, by inflating P or by re-initialising those states; no sensor is disabled.
 
-A recovery works on the states the tripped sensor measures, and for a position sensor on the
-yaw too (:func:`recovered_states`), with a factor large enough for the tripping reading to be
+A recovery works on the states the tripping reading is off in, and with a horizontal position
+among them on all the sensor measures and the yaw (:func:`recovered_states`), with a factor large enough for the tripping reading to be
 one sigma off (:func:`matching_factor`), at least ``inflate_factor``; after it every sensor's
 counts start again.
 
@@ -42,7 +42,7 @@ reference counting (:func:`~kalnav_cli.core.jit.jit_loop`): nothing here may all
 import math
 
 from kalnav_cli.core.jit import jit, jit_cold
-from kalnav_cli.core.state import N_STATES, X, YAW
+from kalnav_cli.core.state import N_STATES, X, Y, YAW
 from kalnav_cli.replay import records
 from kalnav_cli.replay.policy import (
     FAIL_CONSECUTIVE, FAIL_INFLATE, FAIL_JUMP_GAP_S, FAIL_JUMP_NIS, FAIL_PROBATION_PASSES, FAIL_RECOVERY,
@@ -55,13 +55,13 @@ MIN_FROZEN_REPEATS = 5
 #: Slots of a sensor's row of ``guard``: the counts (start 0): status (:data:`ACTIVE` or
 #: :data:`FAILED`), gated readings in a row, readings in the window, gated readings in the
 #: window, next window slot, probation passes in a row, repeats of the same output, whether an
-#: output has been seen, accepted readings since the counts last started; then (start NaN) time
-#: of the first gated reading of the current run and its NIS, time of the last accepted
-#: reading, last NIS, time the sensor was disabled, time its output last changed, its last
-#: output (3 components). The window's times and gated flags (0 or 1) follow,
-#: ``window_readings`` columns each.
-(G_STATUS, G_RUN, G_FILLED, G_WINDOW_GATED, G_RING_POS, G_PASSES, G_REPEATS, G_SEEN, G_ACCEPTS,
- G_RUN_START, G_RUN_NIS, G_LAST_ACCEPT, G_LAST_NIS, G_FAILED_AT, G_CHANGED_AT, G_VALUE) = range(16)
+#: output has been seen; then (start NaN) time of the first gated reading of the current run
+#: and its NIS, time of the last accepted reading, last NIS, time the sensor was disabled, time
+#: its output last changed, accepted readings since the last recovery (NaN before any: NaN
+#: stays NaN), its last output (3 components). The window's times and gated flags (0 or 1)
+#: follow, ``window_readings`` columns each.
+(G_STATUS, G_RUN, G_FILLED, G_WINDOW_GATED, G_RING_POS, G_PASSES, G_REPEATS, G_SEEN,
+ G_RUN_START, G_RUN_NIS, G_LAST_ACCEPT, G_LAST_NIS, G_FAILED_AT, G_CHANGED_AT, G_ACCEPTS, G_VALUE) = range(16)
 N_GUARD = G_VALUE + 3
 
 ACTIVE, FAILED = 0.0, 1.0
@@ -156,6 +156,15 @@ def _span_start(guard, s, cause):
 
 
 @jit
+def _after_recovery(guard):
+    """Every sensor's counts start again, and so does its count of accepted readings (the jump
+    rule waits for a lock: :func:`_jumped`)."""
+    for g in range(guard.shape[0]):
+        _reset_counts(guard, g)
+        guard[g, G_ACCEPTS] = 0.0
+
+
+@jit
 def _last_reading_t(guard, s):
     """Time of sensor ``s``'s last processed reading (the window's newest; NaN before any)."""
     if guard[s, G_FILLED] == 0.0:
@@ -171,7 +180,6 @@ def _reset_counts(guard, s):
     guard[s, G_FILLED] = 0.0
     guard[s, G_WINDOW_GATED] = 0.0
     guard[s, G_RING_POS] = 0.0
-    guard[s, G_ACCEPTS] = 0.0
 
 
 @jit
@@ -260,12 +268,11 @@ def handle_trip(cause, s, e, t, nu, S, H_rows, gate_1, sigma, comps, n, guard, m
     run, in_window, filled = guard[s, G_RUN], guard[s, G_WINDOW_GATED], guard[s, G_FILLED]
     if frozen >= 0:
         # the filter followed the frozen sensor: the states s measures are off
-        k = _recover(P, recovered_states(measured, s), k_match, options, reset_variance)
+        k = _recover(P, recovered_states(off, measured, s), k_match, options, reset_variance)
         add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, frozen, s, e, records.CAUSE_FROZEN, off, t,
                    guard[frozen, G_REPEATS], guard[frozen, G_VALUE], guard[frozen, G_CHANGED_AT], run, since, k)
         _disable(guard, frozen, t)
-        for g in range(measured.shape[0]):
-            _reset_counts(guard, g)
+        _after_recovery(guard)
     elif witness >= 0:
         add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, s, witness, e, cause, off, t,
                    run, in_window, filled, guard[s, G_LAST_NIS], since, math.nan)
@@ -276,26 +283,25 @@ def handle_trip(cause, s, e, t, nu, S, H_rows, gate_1, sigma, comps, n, guard, m
                    math.nan)
         _disable(guard, s, t)
     else:
-        k = _recover(P, recovered_states(measured, s), k_match, options, reset_variance)
+        k = _recover(P, recovered_states(off, measured, s), k_match, options, reset_variance)
         add_record(rec_i, rec_f, carry, slot, records.DIVERGENCE, s, corroborator, e, cause, off, t,
                    run, in_window, filled, guard[s, G_LAST_NIS], since, k)
-        for g in range(measured.shape[0]):
-            _reset_counts(guard, g)
+        _after_recovery(guard)
 
 
 @jit
-def recovered_states(measured, s):
-    """The states a recovery from sensor ``s``'s divergence covers, as bits: those it measures,
-    and for a position sensor the yaw as well (a position off after dead reckoning is the
-    integral of a heading off: recovering the position alone leaves the wrong heading confident,
-    and the fixes are gated again and again)."""
-    states = 0
-    for i in range(N_STATES):
-        if measured[s, i]:
-            states |= 1 << i
-    if measured[s, X]:
-        states |= 1 << YAW
-    return states
+def recovered_states(off, measured, s):
+    """The states a recovery from sensor ``s``'s divergence covers, as bits: those its tripping
+    reading is off in (:func:`off_states`); with a horizontal position among them, every state
+    the sensor measures and the yaw (a position off after dead reckoning is the integral of a
+    heading off: recovering the position alone leaves the wrong heading confident, and the fixes
+    are gated again and again; and one axis over the gate alone means the other is off too)."""
+    if (off >> X) & 1 or (off >> Y) & 1:
+        for i in range(N_STATES):
+            if measured[s, i]:
+                off |= 1 << i
+        return off | (1 << YAW)
+    return off
 
 
 @jit
@@ -322,13 +328,14 @@ def off_states(nu, S, H_rows, gate_1, n, measured, s):
 def _jumped(guard, s, options):
     """Whether tripped sensor ``s`` jumped: its run of gated readings began with a NIS of at
     least ``jump_nis`` (when that is > 0) at most ``jump_gap_s`` after its last accepted
-    reading (NaN, never, compares false), and that acceptance came after a lock: at least
-    ``max_consecutive_gated`` accepted readings since the counts last started (a recovery, a
-    re-enabling). Right after a recovery the filter has only just been pulled to the sensor,
-    and readings gated again say that the filter is still off, not that the sensor jumped."""
+    reading (NaN, never, compares false), and, after a recovery, that acceptance came after a
+    lock: at least ``max_consecutive_gated`` accepted readings since. Right after a recovery the
+    filter has only just been pulled to the sensor, and readings gated again say that the
+    filter is still off, not that the sensor jumped."""
     gap = guard[s, G_RUN_START] - guard[s, G_LAST_ACCEPT]
+    locked = not guard[s, G_ACCEPTS] < options[FAIL_CONSECUTIVE]  # NaN: no recovery yet
     return (options[FAIL_JUMP_NIS] > 0.0 and guard[s, G_RUN] > 0.0 and guard[s, G_RUN_NIS] >= options[FAIL_JUMP_NIS]
-            and gap <= options[FAIL_JUMP_GAP_S] and guard[s, G_ACCEPTS] >= options[FAIL_CONSECUTIVE])
+            and gap <= options[FAIL_JUMP_GAP_S] and locked)
 
 
 @jit

@@ -272,27 +272,23 @@ def _check_names(tables: dict, documents: dict, extension: str):
             raise OutputError(f"output file name {name!r} is used twice")
 
 
-def remove_stale_staging(target: Path) -> list:
+def remove_stale_staging(target: Path):
     """Remove the staging folders of ``target`` (``.NAME.tmp-PID-*`` beside it) that a process
     no longer running left behind: killed outright (SIGKILL, a power cut), a writer cannot
-    clean up. Those of running processes, a concurrent write, are left alone. Returns the
-    folders removed."""
-    removed = []
+    clean up. Those of running processes, a concurrent write, are left alone."""
     for entry in sorted(target.parent.glob(f".{glob.escape(target.name)}.tmp-*")):
         pid = entry.name[len(target.name) + 6:].partition("-")[0]
         if entry.is_dir() and not entry.is_symlink() and pid.isdigit() and not _running(int(pid)):
             shutil.rmtree(entry, ignore_errors=True)
-            removed.append(entry)
-    return removed
 
 
 def _running(pid: int) -> bool:
-    """Whether a process ``pid`` exists (one of another user's counts)."""
+    """Whether a process ``pid`` exists (another user's counts)."""
     try:
-        os.kill(pid, 0)
+        os.kill(pid, 0)  # signal 0: nothing sent, only the checks made
     except ProcessLookupError:
         return False
-    except PermissionError:
+    except PermissionError:  # another user's process
         return True
     return True
 

@@ -16,19 +16,19 @@ measuring one of the states the tripping reading is off in, :func:`off_states`, 
   follows a stuck sensor gates the healthy one, and the states it corrupted are recovered;
 * no peer passed and none is being gated as well (its latest reading, in the span, gated), but
   the sensor *jumped*: its run of gated readings began within ``jump_gap_s`` of an accepted
-  reading, with a NIS of at least ``jump_nis``, and after a recovery only once
-  ``max_consecutive_gated`` readings have been accepted since. The filter cannot have drifted that far
-  between two readings, so the sensor is disabled (cause ``jump``), not followed. A peer gated
-  at the same time says the filter did (a manoeuvre the process noise did not allow for):
-  that is a divergence;
+  reading, with a NIS of at least ``jump_nis`` (after a recovery, only once
+  ``max_consecutive_gated`` readings have been accepted since). The filter cannot have drifted
+  that far between two readings, so the sensor is disabled (cause ``jump``), not followed. A
+  peer gated at the same time says the filter did (a manoeuvre the process noise did not allow
+  for): that is a divergence;
 * no peer passed otherwise: the filter has diverged in those states (a lone sensor cannot be
   judged against the filter it pulls, for example after an outage), and it recovers as
   configured, by inflating P or by re-initialising those states; no sensor is disabled.
 
 A recovery works on the states the tripping reading is off in, and with a horizontal position
-among them on all the sensor measures and the yaw (:func:`recovered_states`), with a factor large enough for the tripping reading to be
-one sigma off (:func:`matching_factor`), at least ``inflate_factor``; after it every sensor's
-counts start again.
+among them on all the sensor measures and the yaw (:func:`recovered_states`), with a factor
+large enough for the tripping reading to be one sigma off (:func:`matching_factor`), at least
+``inflate_factor``; after it every sensor's counts start again.
 
 A disabled sensor's readings are ledgered ``sensor_failed``. After ``probation_s`` they are
 tested against the gate without being applied, and ``probation_passes`` passes in a row
@@ -234,7 +234,7 @@ def _recover(P, states, k_match, options, reset_variance):
 def handle_trip(cause, s, e, t, nu, S, H_rows, gate_1, sigma, comps, n, guard, measured, P, options, reset_variance,
                 rec_i, rec_f, carry, slot):
     """Judge a tripped sensor ``s`` against its peers (module docstring): disable it, or disable
-    a frozen peer and recover the states ``s`` measures, or disable a lone sensor that jumped,
+    a frozen peer and recover the states ``s`` is off in, or disable a lone sensor that jumped,
     or recover from a divergence; one event record either way. ``nu``, ``S``, ``H_rows``,
     ``sigma``, ``comps`` and ``n`` describe the tripping reading (:func:`matching_factor`,
     :func:`off_states`), ``gate_1`` is the sensor's gate for one component. Called, not inlined
@@ -267,7 +267,7 @@ def handle_trip(cause, s, e, t, nu, S, H_rows, gate_1, sigma, comps, n, guard, m
             witness = g
     run, in_window, filled = guard[s, G_RUN], guard[s, G_WINDOW_GATED], guard[s, G_FILLED]
     if frozen >= 0:
-        # the filter followed the frozen sensor: the states s measures are off
+        # the filter followed the frozen sensor: the states s is off in are off
         k = _recover(P, recovered_states(off, measured, s), k_match, options, reset_variance)
         add_record(rec_i, rec_f, carry, slot, records.SENSOR_DISABLED, frozen, s, e, records.CAUSE_FROZEN, off, t,
                    guard[frozen, G_REPEATS], guard[frozen, G_VALUE], guard[frozen, G_CHANGED_AT], run, since, k)

@@ -4,8 +4,9 @@
 The speed sensors vote: a reading whose |speed| is below its sensor's threshold is *quiet*.
 Zup mode is entered by the quiet reading that ends ``dwell_s`` seconds of quiet readings (of
 every speed sensor, none above its threshold in between), and left by the first speed reading
-above its threshold, which is then applied as usual. The filter state never enters into it,
-so there is always a way out (seed).
+above its threshold, which is then applied as usual; with ``max_silence_s`` > 0 also by the
+first event more than that after the last speed reading (:func:`end_silent`: the speed sensors
+fell silent). The filter state never enters into it, so there is always a way out (seed).
 
 The state is propagated up to the reading that enters, which applies the zero-velocity
 pseudo-measurement (:mod:`kalnav_cli.core.zupt`). In zup mode the loop holds the state (no

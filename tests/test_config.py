@@ -287,7 +287,8 @@ def test_a_key_set_twice_is_an_error_naming_both():
 def test_a_table_and_a_key_inside_it_may_both_be_set():
     cfg = load_config(None, ["sensors.g2={type = \"gps\"}", "sensors.g2.sigma_m=[2, 2, 4]"])
     assert cfg.sensors["g2"].params["sigma_m"] == (2.0, 2.0, 4.0)
-    assert cfg.overridden == (("sensors", "g2"), ("sensors", "g2", "sigma_m"))
+    assert cfg.overrides == ((("sensors", "g2"), 'sensors.g2={type = "gps"}'),
+                             (("sensors", "g2", "sigma_m"), "sensors.g2.sigma_m=[2, 2, 4]"))
 
 
 def test_source_of_names_set_for_overridden_keys_their_tables_and_keys_inside():

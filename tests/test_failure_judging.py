@@ -42,20 +42,22 @@ def test_off_states_are_those_of_the_components_gated_on_their_own():
     assert off_states(np.array([50.0, 0.5, 0.1]), S_gps, H_gps, GATE_1, 3, measured, 2) == bits(X)
 
 
-def trip(peer_run=0.0, peer_read_at=10.0, peer_accepted_at=5.0, accepts=20.0, types=("gyro", "steering")):
+def trip(peer_run=0.0, peer_read_at=10.0, peer_accepted_at=5.0, accepts=20.0, types=("gyro", "steering"), state=WZ):
     """handle_trip of sensor 0, whose 5th gated reading in a row since t = 9 s (first NIS 500,
-    1 s after an accepted one) trips it at t = 10 s, with sensor 1 as its peer; the record."""
+    1 s after an accepted one, its first component off in ``state``) trips it at t = 10 s, with
+    sensor 1 as its peer; the record."""
     measured, _, _ = sensor_policy(list(types), [np.nan] * len(types))
     window = FAILURE["window_readings"]
     guard = np.full((len(types), guard_width(window)), np.nan)
     guard[:, :G_RUN_START] = 0.0
     guard[0, G_RUN], guard[0, G_RUN_START], guard[0, G_RUN_NIS] = 5.0, 9.0, 500.0
     guard[0, G_LAST_ACCEPT], guard[0, G_ACCEPTS], guard[0, G_FILLED], guard[0, G_RING_POS] = 8.0, accepts, 25.0, 25.0
-    guard[1, G_RUN], guard[1, G_LAST_ACCEPT], guard[1, G_FILLED], guard[1, G_RING_POS] = peer_run, peer_accepted_at, 3, 3
+    guard[1, G_RUN], guard[1, G_LAST_ACCEPT] = peer_run, peer_accepted_at
+    guard[1, G_FILLED], guard[1, G_RING_POS] = 3, 3
     guard[1, N_GUARD + 2] = peer_read_at  # its newest reading's time
     assert guard[1, G_STATUS] == 0.0
     H = np.zeros((3, N_STATES))
-    H[0, WZ] = 1.0
+    H[0, state] = 1.0
     P = np.eye(N_STATES) * 1e-4
     rec_i, rec_f = np.zeros((4, N_RECORD_I), dtype=np.int64), np.zeros((4, N_RECORD_F))
     carry = np.zeros(1, dtype=np.int64)
@@ -104,10 +106,12 @@ def test_before_any_recovery_a_jump_needs_no_lock():
     assert (record[R_KIND], record[R_CAUSE]) == (records.SENSOR_DISABLED, records.CAUSE_JUMP)
 
 
-def test_a_sensor_measuring_other_states_does_not_judge():
-    # a compass (yaw) that passed says nothing of a gyro off in wz
-    record, _ = trip(peer_accepted_at=9.5, types=("gyro", "compass"))
-    assert (record[R_KIND], record[R_CAUSE]) == (records.SENSOR_DISABLED, records.CAUSE_JUMP)
+def test_a_peer_agreeing_on_other_states_does_not_judge():
+    # an AHRS off in pitch alone, with a compass (yaw) that passed: not disabled for the
+    # compass's agreement on yaw (it was), but judged alone: here a jump
+    record, _ = trip(peer_accepted_at=9.5, types=("ahrs", "compass"), state=PITCH)
+    assert record[R_STATES] == bits(PITCH)
+    assert (record[R_KIND], record[R_OTHER], record[R_CAUSE]) == (records.SENSOR_DISABLED, -1, records.CAUSE_JUMP)
 
 
 def test_the_divergence_record_names_the_states_judged_and_the_peer_gated_with_it():

@@ -84,7 +84,7 @@ def _result(log_paths, config, inputs, sensors, findings) -> dict:
     return {
         "logs": [str(path) for path in log_paths],
         "config_source": config.source,
-        "config_overrides": list(config.overrides),
+        "config_overrides": [text for _, text in config.overrides],
         "inputs": inputs,
         "sensors": sensors,
         "counts": {level: sum(f["level"] == level for f in findings) for level in LEVELS},

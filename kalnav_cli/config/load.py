@@ -34,8 +34,8 @@ def load_config(path=None, overrides=()) -> Config:
     Returns
     -------
     Config
-        ``source`` is the path as given, or ``"<built-in default>"``; ``overrides`` holds the
-        overrides and ``overridden`` their key paths.
+        ``source`` is the path as given, or ``"<built-in default>"``; ``overrides`` holds each
+        override's key path and text.
 
     Raises
     ------
@@ -58,7 +58,7 @@ def load_config(path=None, overrides=()) -> Config:
                               f"{text!r}); give each key once")
         given[parts] = text
     return dataclasses.replace(build_config(document, OVERRIDE_SOURCE), source=source,
-                               overrides=tuple(given.values()), overridden=tuple(given))
+                               overrides=tuple(given.items()))
 
 
 def read_toml(path, source: str) -> dict:

@@ -237,7 +237,7 @@ def provenance(source: str, overrides) -> str:
 class Config:
     """The whole validated configuration.
 
-    Equality compares the effective configuration only, not ``source``, ``overrides`` or ``overridden``.
+    Equality compares the effective configuration only, not ``source`` or ``overrides``.
 
     Attributes
     ----------
@@ -253,10 +253,9 @@ class Config:
         Thresholds of the health verdict.
     nav_frame : NavFrameConfig
         The nav frame of georeferenced gps fixes.
-    overrides : tuple of str
-        The ``--set`` overrides applied after the file, as given.
-    overridden : tuple of tuple of str
-        Their key paths, in the same order.
+    overrides : tuple of (tuple of str, str)
+        The ``--set`` overrides applied after the file, in order: each one's key path (a tuple of
+        names) and its text as given.
     """
 
     source: str = field(compare=False)
@@ -268,12 +267,11 @@ class Config:
     health: HealthConfig
     nav_frame: NavFrameConfig
     overrides: tuple = field(default=(), compare=False)
-    overridden: tuple = field(default=(), compare=False)
 
     @property
     def provenance(self) -> str:
         """The source and the overrides, :func:`provenance`."""
-        return provenance(self.source, self.overrides)
+        return provenance(self.source, [text for _, text in self.overrides])
 
     def source_of(self, *key_paths) -> str:
         """What an error about the keys ``key_paths`` (tuples of names) names as its source.
@@ -282,7 +280,7 @@ class Config:
         else :attr:`source`.
         """
         for key in key_paths:
-            for done in self.overridden:
+            for done, _ in self.overrides:
                 if done[:len(key)] == key or key[:len(done)] == done:
                     return OVERRIDE_SOURCE
         return self.source
